@@ -1,0 +1,1 @@
+"""The bag-positioning application built on the library."""

@@ -1,0 +1,160 @@
+"""The ``bagreg`` command line: parsing and validation only; the work lives in the library.
+
+Heavy modules (torch, Open3D) are imported inside the commands so that ``--help`` is instant.
+Problems a user can fix end with exit code 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from bagreg import __version__
+from bagreg.errors import BagregError
+
+app = typer.Typer(
+    name="bagreg",
+    help="Packaging-bag positioning for robot grasping by point cloud registration.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+class Refine(str, Enum):
+    icp = "icp"
+    none = "none"
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"bagreg {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = False,
+) -> None:
+    """Packaging-bag positioning for robot grasping by point cloud registration."""
+
+
+@app.command("methods")
+def methods_cmd(
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of a table.")] = False,
+) -> None:
+    """List the registration methods and whether each is usable here."""
+    from bagreg.methods import list_methods
+
+    rows = list_methods()
+    if as_json:
+        typer.echo(json.dumps([r._asdict() for r in rows], indent=2))
+        return
+    width = max(len(r.name) for r in rows)
+    for r in rows:
+        state = "usable" if r.available else f"unavailable: {r.reason}"
+        typer.echo(f"{r.name:<{width}}  {state:<10}  {r.description}")
+
+
+@app.command("register")
+def register_cmd(
+    source: Annotated[Path, typer.Argument(help="Cloud to register (PLY, PCD, XYZ, NPY, OFF).")],
+    template: Annotated[Path, typer.Argument(help="Template cloud it is registered to.")],
+    method: Annotated[str, typer.Option(help="Registration method (see `bagreg methods`).")] = "icp",
+    weights: Annotated[
+        Path | None, typer.Option(help="Weights file, for learned methods.")
+    ] = None,
+    iterations: Annotated[
+        int | None, typer.Option(min=1, help="Network iterations, for learned methods.")
+    ] = None,
+    refine: Annotated[
+        Refine, typer.Option(help="Refine the method's result with ICP.")
+    ] = Refine.none,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Register SOURCE to TEMPLATE and print T_template_source (maps source into template)."""
+    from bagreg.io import read_point_cloud
+    from bagreg.methods import METHODS, get_method
+
+    if method not in METHODS:
+        raise BagregError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    options = {}
+    for flag, value, field in (("--weights", weights, "weights"),
+                               ("--iterations", iterations, "iterations")):  # fmt: skip
+        if value is None:
+            continue
+        if field not in getattr(METHODS[method], "__dataclass_fields__", {}):
+            raise BagregError(f"{flag} does not apply to method {method} (it is not learned)")
+        options[field] = value
+    src = read_point_cloud(source)
+    tmpl = read_point_cloud(template)
+    result = get_method(method, **options).register(src.points, tmpl.points)
+    if refine is Refine.icp:
+        from dataclasses import replace
+
+        refined = get_method("icp", stages=(0.05, 0.02)).register(
+            src.points, tmpl.points, init=result.T_template_source
+        )
+        result = replace(refined, method=f"{method}+icp",
+                         time_ms=result.time_ms + refined.time_ms)  # fmt: skip
+    if as_json:
+        typer.echo(json.dumps(result.to_json()))
+        return
+    T = result.T_template_source
+    out = result.to_json()
+    typer.echo(f"method      {result.method}")
+    typer.echo("T_template_source")
+    for row in T:
+        typer.echo("  " + "  ".join(f"{v: .6f}" for v in row))
+    typer.echo(f"quaternion  (w, x, y, z) {', '.join(f'{v:.6f}' for v in out['quaternion_wxyz'])}")
+    typer.echo(f"translation {', '.join(f'{v:.6f}' for v in out['translation'])}")
+    typer.echo(f"fitness     {result.fitness:.3f} (within {result.inlier_distance:.4g})")
+    typer.echo(f"rmse        {result.rmse:.6g}")
+    typer.echo(f"time        {result.time_ms:.1f} ms")
+
+
+@app.command("demo")
+def demo_cmd(
+    out: Annotated[Path, typer.Option(help="Folder for the picture and results.")] = Path(
+        "bagreg-demo"
+    ),
+    method: Annotated[str, typer.Option(help="Registration method.")] = "icp",
+    seed: Annotated[int, typer.Option(help="Seed of the synthetic scene.")] = 0,
+) -> None:
+    """Register an observed sack to its template on a built-in synthetic scene."""
+    from bagreg.app.demo import run_demo
+    from bagreg.geometry import transform_to_quaternion
+
+    o = run_demo(out, method=method, seed=seed)
+    q, t = transform_to_quaternion(o.result.T_template_source)
+    typer.echo("bagreg demo: one 25 kg sack seen from 1.8 m, registered to its template")
+    typer.echo(f"  method            {o.result.method} ({o.result.time_ms:.0f} ms)")
+    typer.echo(f"  T_bag_camera      t = [{', '.join(f'{v:.4f}' for v in t)}] m, "
+               f"q_wxyz = [{', '.join(f'{v:.4f}' for v in q)}]")  # fmt: skip
+    typer.echo(f"  fitness           {o.result.fitness:.3f}, rmse {o.result.rmse * 1000:.1f} mm")
+    typer.echo(f"  error vs truth    rotation {o.rotation_error_deg:.2f} deg (up to the half-turn "
+               f"symmetry), position {o.position_error_mm:.1f} mm")  # fmt: skip
+    typer.echo(f"  wrote             {', '.join(str(f) for f in o.files)}")
+
+
+def main() -> None:
+    """Console entry point: user errors become one line on stderr and exit code 2."""
+    try:
+        app()
+    except BagregError as e:
+        typer.echo(f"bagreg: error: {e}", err=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.echo("bagreg: interrupted", err=True)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Evaluation: per-sample metrics and their aggregation."""

@@ -1,0 +1,62 @@
+"""Pure geometry on batched tensors (and numpy arrays): rotations, rigid transforms, alignment,
+neighbours. Imports nothing else of bagreg. Conventions: docs/conventions.md."""
+
+from bagreg.geometry.neighbors import KNNResult, knn, square_distance
+from bagreg.geometry.procrustes import weighted_procrustes
+from bagreg.geometry.se3 import (
+    apply,
+    compose,
+    identity,
+    inverse,
+    is_rigid_transform,
+    make_transform,
+    transform_from_quaternion,
+    transform_to_quaternion,
+)
+from bagreg.geometry.so3 import (
+    axis_angle_to_matrix,
+    euler_to_matrix,
+    is_rotation_matrix,
+    matrix_to_axis_angle,
+    matrix_to_euler,
+    matrix_to_quaternion,
+    quaternion_apply,
+    quaternion_conjugate,
+    quaternion_multiply,
+    quaternion_to_matrix,
+    random_euler_rotation,
+    random_quaternion,
+    random_rotation,
+    rotation_angle,
+    skew,
+)
+
+__all__ = [
+    "KNNResult",
+    "apply",
+    "axis_angle_to_matrix",
+    "compose",
+    "euler_to_matrix",
+    "identity",
+    "inverse",
+    "is_rigid_transform",
+    "is_rotation_matrix",
+    "knn",
+    "make_transform",
+    "matrix_to_axis_angle",
+    "matrix_to_euler",
+    "matrix_to_quaternion",
+    "quaternion_apply",
+    "quaternion_conjugate",
+    "quaternion_multiply",
+    "quaternion_to_matrix",
+    "random_euler_rotation",
+    "random_quaternion",
+    "random_rotation",
+    "rotation_angle",
+    "skew",
+    "square_distance",
+    "transform_from_quaternion",
+    "transform_to_quaternion",
+    "weighted_procrustes",
+]

@@ -1,0 +1,58 @@
+"""Registration methods behind one interface, and the registry the CLI, benchmark and service
+read: ``METHODS`` maps a name to its class."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from bagreg.errors import BagregError
+from bagreg.methods.base import (
+    Alignment,
+    RegistrationMethod,
+    RegistrationResult,
+    alignment_quality,
+    check_cloud,
+)
+from bagreg.methods.classical import ICP, ICPPointToPlane
+
+METHODS: dict[str, type[RegistrationMethod]] = {
+    ICP.name: ICP,
+    ICPPointToPlane.name: ICPPointToPlane,
+}
+
+
+def get_method(name: str, **options: Any) -> RegistrationMethod:
+    """An instance of the method ``name`` with ``options`` (its dataclass fields)."""
+    if name not in METHODS:
+        raise BagregError(f"unknown method {name!r}; choose one of {', '.join(METHODS)}")
+    try:
+        return METHODS[name](**options)
+    except TypeError as e:
+        raise BagregError(f"method {name}: bad option ({e})") from None
+
+
+class MethodInfo(NamedTuple):
+    name: str
+    description: str
+    available: bool
+    reason: str
+
+
+def list_methods() -> list[MethodInfo]:
+    """Every registered method and whether it is usable on this installation."""
+    return [MethodInfo(n, c.description, *c.availability()) for n, c in METHODS.items()]
+
+
+__all__ = [
+    "ICP",
+    "METHODS",
+    "Alignment",
+    "ICPPointToPlane",
+    "MethodInfo",
+    "RegistrationMethod",
+    "RegistrationResult",
+    "alignment_quality",
+    "check_cloud",
+    "get_method",
+    "list_methods",
+]

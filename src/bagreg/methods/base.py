@@ -1,0 +1,155 @@
+"""The one interface every registration method implements, and what it returns."""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+
+from bagreg.errors import BagregError
+from bagreg.geometry import is_rigid_transform, transform_to_quaternion
+
+MIN_POINTS = 3
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """The outcome of registering a source cloud to a template.
+
+    Attributes:
+        method: the registry name of the method.
+        T_template_source: ``(4, 4)`` float64; maps source points into the template frame.
+        fitness: fraction of source points within ``inlier_distance`` of the template after
+            alignment (the same definition for every method).
+        rmse: RMS distance of those inlier points (template units).
+        converged: whether the method reports convergence.
+        iterations: iterations the method ran (0 where it has none).
+        time_ms: wall time of the registration itself.
+        inlier_distance: the distance that defines ``fitness``.
+    """
+
+    method: str
+    T_template_source: np.ndarray
+    fitness: float
+    rmse: float
+    converged: bool
+    iterations: int
+    time_ms: float
+    inlier_distance: float
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``register --json`` object of DESIGN.md."""
+        q, t = transform_to_quaternion(self.T_template_source)
+        return {
+            "method": self.method,
+            "T_template_source": self.T_template_source.tolist(),
+            "quaternion_wxyz": [float(v) for v in q],
+            "translation": [float(v) for v in t],
+            "fitness": self.fitness,
+            "rmse": self.rmse,
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "time_ms": self.time_ms,
+        }
+
+
+class Alignment(NamedTuple):
+    """What a method's core returns before the shared bookkeeping."""
+
+    T_template_source: np.ndarray
+    converged: bool
+    iterations: int
+
+
+def check_cloud(points: np.ndarray, what: str) -> np.ndarray:
+    """Validates a cloud ``(N, 3)`` for registration and returns it as float64."""
+    arr = np.asarray(points)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise BagregError(f"{what}: expected an (N, 3) array of points, got shape {arr.shape}")
+    if arr.shape[0] < MIN_POINTS:
+        raise BagregError(f"{what}: {arr.shape[0]} points; registration needs at least "
+                          f"{MIN_POINTS}")  # fmt: skip
+    arr = arr.astype(np.float64)
+    if not np.isfinite(arr).all():
+        raise BagregError(f"{what}: {int((~np.isfinite(arr).all(1)).sum())} points are NaN or "
+                          "infinite; drop them first (the readers do)")  # fmt: skip
+    if np.ptp(arr, axis=0).max() == 0:
+        raise BagregError(f"{what}: all points are identical; there is no shape to register")
+    return arr
+
+
+def median_spacing(points: np.ndarray) -> float:
+    """Median distance from a point to its nearest neighbour ``(N, 3)`` -> float."""
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(points).query(points, k=2)
+    return float(np.median(d[:, 1]))
+
+
+def alignment_quality(
+    source: np.ndarray, template: np.ndarray, T: np.ndarray, inlier_distance: float
+) -> tuple[float, float]:
+    """(fitness, rmse) of ``source`` moved by ``T`` against ``template``."""
+    from scipy.spatial import cKDTree
+
+    moved = source @ T[:3, :3].T + T[:3, 3]
+    d, _ = cKDTree(template).query(moved)
+    inl = d <= inlier_distance
+    rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
+    return float(inl.mean()), rmse
+
+
+class RegistrationMethod(ABC):
+    """Base of every method: validates input, times the core, scores the result uniformly.
+
+    Subclasses set ``name``, ``description`` and ``requires`` (modules that must import), and
+    implement ``_align``. ``init`` is an initial ``T_template_source`` guess.
+    """
+
+    name: ClassVar[str]
+    description: ClassVar[str]
+    requires: ClassVar[tuple[str, ...]] = ()
+    #: inlier distance for ``fitness``, as a multiple of the template's median point spacing
+    inlier_factor: ClassVar[float] = 3.0
+
+    @classmethod
+    def availability(cls) -> tuple[bool, str]:
+        """(usable, reason): whether the method's dependencies import here."""
+        missing = [m for m in cls.requires if importlib.util.find_spec(m) is None]
+        if missing:
+            return False, f"needs {', '.join(missing)} (not installed)"
+        return True, "ok"
+
+    def register(
+        self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None = None
+    ) -> RegistrationResult:
+        """Estimates ``T_template_source`` for ``source`` ``(N, 3)`` and ``template`` ``(M, 3)``."""
+        ok, why = self.availability()
+        if not ok:
+            raise BagregError(f"method {self.name} is not usable: {why}")
+        src = check_cloud(source, "source")
+        tmpl = check_cloud(template, "template")
+        if init is not None:
+            init = np.asarray(init, dtype=np.float64)
+            if init.shape != (4, 4) or not bool(is_rigid_transform(init, 1e-5)):
+                raise BagregError("init: expected a 4x4 rigid transform")
+        start = time.perf_counter()
+        out = self._align(src, tmpl, init)
+        elapsed = (time.perf_counter() - start) * 1000.0
+        T = np.asarray(out.T_template_source, dtype=np.float64)
+        if not np.isfinite(T).all():
+            raise BagregError(f"method {self.name} produced a non-finite pose; the input may be "
+                              "degenerate (collinear, planar or far too few points)")  # fmt: skip
+        dist = self.inlier_factor * median_spacing(tmpl)
+        fitness, rmse = alignment_quality(src, tmpl, T, dist)
+        return RegistrationResult(self.name, T, fitness, rmse, bool(out.converged),
+                                  int(out.iterations), elapsed, dist)  # fmt: skip
+
+    @abstractmethod
+    def _align(self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
+               ) -> Alignment:  # fmt: skip
+        """The method's own work on validated float64 clouds."""
