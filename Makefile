@@ -13,8 +13,8 @@ demo: $(VENV)/.installed
 	$(BIN)/bagreg demo
 
 lint: $(VENV)/.installed
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
+	$(BIN)/ruff check src tests $(wildcard benchmarks)
+	$(BIN)/ruff format --check src tests $(wildcard benchmarks)
 
 test: $(VENV)/.installed lint
 	$(BIN)/python -m pytest -q

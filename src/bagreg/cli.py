@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -26,7 +26,7 @@ app = typer.Typer(
 )
 
 
-class Refine(str, Enum):
+class Refine(StrEnum):
     icp = "icp"
     none = "none"
 
@@ -67,10 +67,10 @@ def methods_cmd(
 def register_cmd(
     source: Annotated[Path, typer.Argument(help="Cloud to register (PLY, PCD, XYZ, NPY, OFF).")],
     template: Annotated[Path, typer.Argument(help="Template cloud it is registered to.")],
-    method: Annotated[str, typer.Option(help="Registration method (see `bagreg methods`).")] = "icp",
-    weights: Annotated[
-        Path | None, typer.Option(help="Weights file, for learned methods.")
-    ] = None,
+    method: Annotated[
+        str, typer.Option(help="Registration method (see `bagreg methods`).")
+    ] = "icp",
+    weights: Annotated[Path | None, typer.Option(help="Weights file, for learned methods.")] = None,
     iterations: Annotated[
         int | None, typer.Option(min=1, help="Network iterations, for learned methods.")
     ] = None,
@@ -86,8 +86,10 @@ def register_cmd(
     if method not in METHODS:
         raise BagregError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     options = {}
-    for flag, value, field in (("--weights", weights, "weights"),
-                               ("--iterations", iterations, "iterations")):  # fmt: skip
+    for flag, value, field in (
+        ("--weights", weights, "weights"),
+        ("--iterations", iterations, "iterations"),
+    ):
         if value is None:
             continue
         if field not in getattr(METHODS[method], "__dataclass_fields__", {}):
@@ -102,8 +104,7 @@ def register_cmd(
         refined = get_method("icp", stages=(0.05, 0.02)).register(
             src.points, tmpl.points, init=result.T_template_source
         )
-        result = replace(refined, method=f"{method}+icp",
-                         time_ms=result.time_ms + refined.time_ms)  # fmt: skip
+        result = replace(refined, method=f"{method}+icp", time_ms=result.time_ms + refined.time_ms)
     if as_json:
         typer.echo(json.dumps(result.to_json()))
         return
@@ -136,11 +137,15 @@ def demo_cmd(
     q, t = transform_to_quaternion(o.result.T_template_source)
     typer.echo("bagreg demo: one 25 kg sack seen from 1.8 m, registered to its template")
     typer.echo(f"  method            {o.result.method} ({o.result.time_ms:.0f} ms)")
-    typer.echo(f"  T_bag_camera      t = [{', '.join(f'{v:.4f}' for v in t)}] m, "
-               f"q_wxyz = [{', '.join(f'{v:.4f}' for v in q)}]")  # fmt: skip
+    typer.echo(
+        f"  T_bag_camera      t = [{', '.join(f'{v:.4f}' for v in t)}] m, "
+        f"q_wxyz = [{', '.join(f'{v:.4f}' for v in q)}]"
+    )
     typer.echo(f"  fitness           {o.result.fitness:.3f}, rmse {o.result.rmse * 1000:.1f} mm")
-    typer.echo(f"  error vs truth    rotation {o.rotation_error_deg:.2f} deg (up to the half-turn "
-               f"symmetry), position {o.position_error_mm:.1f} mm")  # fmt: skip
+    typer.echo(
+        f"  error vs truth    rotation {o.rotation_error_deg:.2f} deg (up to the half-turn "
+        f"symmetry), position {o.position_error_mm:.1f} mm"
+    )
     typer.echo(f"  wrote             {', '.join(str(f) for f in o.files)}")
 
 

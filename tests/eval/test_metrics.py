@@ -36,7 +36,9 @@ def test_hand_computed_rotation_errors():
 def test_euler_error_matches_scipy_and_wraps():
     rng = np.random.default_rng(0)
     a, b = (euler_to_matrix(rng.uniform(0, 45, (100, 3)), "zyx") for _ in range(2))
-    ref = Rotation.from_matrix(a).as_euler("zyx", True) - Rotation.from_matrix(b).as_euler("zyx", True)
+    ref = Rotation.from_matrix(a).as_euler("zyx", True) - Rotation.from_matrix(b).as_euler(
+        "zyx", True
+    )
     np.testing.assert_allclose(euler_error(a, b), ref, atol=1e-9)
     # 179 vs -179 degrees of yaw is 2 degrees apart, not 358
     assert np.isclose(abs(euler_error(rz(179.0), rz(-179.0))[0]), 2.0)

@@ -39,8 +39,10 @@ def test_reflection_fix_returns_a_rotation():
 def test_planar_points_still_exact():
     rng = np.random.default_rng(3)
     src = np.concatenate([rng.normal(size=(1, 30, 2)), np.zeros((1, 30, 1))], axis=-1)
-    T = make_transform(Rotation.from_euler("zyx", [30, 20, 10], True).as_matrix()[None],
-                       np.array([[0.1, 0.2, 0.3]]))  # fmt: skip
+    T = make_transform(
+        Rotation.from_euler("zyx", [30, 20, 10], True).as_matrix()[None],
+        np.array([[0.1, 0.2, 0.3]]),
+    )
     np.testing.assert_allclose(weighted_procrustes(src, apply(T, src)), T, atol=1e-9)
 
 

@@ -24,8 +24,9 @@ def random_transforms(n, seed=3):
 
 def test_compose_inverse_round_trip():
     T = random_transforms(N)
-    np.testing.assert_allclose(compose(T, inverse(T)), np.broadcast_to(np.eye(4), T.shape),
-                               atol=1e-9)  # fmt: skip
+    np.testing.assert_allclose(
+        compose(T, inverse(T)), np.broadcast_to(np.eye(4), T.shape), atol=1e-9
+    )
     np.testing.assert_allclose(inverse(inverse(T)), T, atol=1e-9)
     np.testing.assert_allclose(inverse(T), np.linalg.inv(T), atol=1e-9)
 

@@ -46,27 +46,36 @@ def test_ply_refuses_to_overwrite(tmp_path, pts):
 
 
 def _ply_header(fmt, n, extra=""):
-    return (f"ply\nformat {fmt} 1.0\ncomment test\nelement vertex {n}\nproperty double x\n"
-            f"property double y\nproperty double z\nproperty uchar intensity\n{extra}end_header\n")
+    return (
+        f"ply\nformat {fmt} 1.0\ncomment test\nelement vertex {n}\nproperty double x\n"
+        f"property double y\nproperty double z\nproperty uchar intensity\n{extra}end_header\n"
+    )
 
 
 def test_ply_ascii_big_endian_and_faces(tmp_path, pts):
     n = len(pts)
     body = "\n".join(f"{x} {y} {z} 7" for x, y, z in pts) + "\n3 0 1 2\n4 0 1 2 3\n"
     p = tmp_path / "ascii.ply"
-    p.write_text(_ply_header("ascii", n, "element face 2\nproperty list uchar int vertex_indices\n")
-                 + body)  # fmt: skip
+    p.write_text(
+        _ply_header("ascii", n, "element face 2\nproperty list uchar int vertex_indices\n") + body
+    )
     np.testing.assert_allclose(read_point_cloud(p).points, pts, atol=1e-12)
     mesh = read_mesh(p)
     np.testing.assert_array_equal(mesh.triangles, [[0, 1, 2], [0, 1, 2], [0, 2, 3]])
 
     rec = np.empty(n, dtype=[("x", ">f8"), ("y", ">f8"), ("z", ">f8"), ("i", "u1")])
     rec["x"], rec["y"], rec["z"], rec["i"] = pts[:, 0], pts[:, 1], pts[:, 2], 7
-    face_bytes = b"".join(np.array([3], "u1").tobytes() + np.array(f, ">i4").tobytes()
-                          for f in ([0, 1, 2], [1, 2, 3]))  # fmt: skip
+    face_bytes = b"".join(
+        np.array([3], "u1").tobytes() + np.array(f, ">i4").tobytes() for f in ([0, 1, 2], [1, 2, 3])
+    )
     p2 = tmp_path / "be.ply"
-    p2.write_bytes(_ply_header("binary_big_endian", n, "element face 2\nproperty list uchar int "
-                               "vertex_indices\n").encode() + rec.tobytes() + face_bytes)  # fmt: skip
+    p2.write_bytes(
+        _ply_header(
+            "binary_big_endian", n, "element face 2\nproperty list uchar int vertex_indices\n"
+        ).encode()
+        + rec.tobytes()
+        + face_bytes
+    )
     np.testing.assert_allclose(read_point_cloud(p2).points, pts)
     np.testing.assert_array_equal(read_mesh(p2).triangles, [[0, 1, 2], [1, 2, 3]])
 
@@ -85,11 +94,14 @@ def test_ply_truncated_and_not_ply(tmp_path, pts):
 # --- PCD -------------------------------------------------------------------------------
 
 
-def _pcd_header(n, data, width=None, height=1, fields="x y z", size="4 4 4", typ="F F F",
-                count="1 1 1"):  # fmt: skip
+def _pcd_header(
+    n, data, width=None, height=1, fields="x y z", size="4 4 4", typ="F F F", count="1 1 1"
+):
     width = width or n
-    return (f"# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {typ}\nCOUNT {count}\n"
-            f"WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n")
+    return (
+        f"# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {typ}\nCOUNT {count}\n"
+        f"WIDTH {width}\nHEIGHT {height}\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA {data}\n"
+    )
 
 
 def _lzf_literals(data: bytes) -> bytes:
@@ -116,18 +128,21 @@ def test_pcd_ascii_binary_and_compressed_agree(tmp_path, pts):
     n = len(pts)
     f32 = pts.astype("<f4")
     rgb = np.full(n, (10 << 16) | (20 << 8) | 30, "<u4")
-    (tmp_path / "a.pcd").write_text(_pcd_header(n, "ascii")
-                                    + "\n".join(" ".join(map(str, r)) for r in f32) + "\n")  # fmt: skip
+    (tmp_path / "a.pcd").write_text(
+        _pcd_header(n, "ascii") + "\n".join(" ".join(map(str, r)) for r in f32) + "\n"
+    )
     rec = np.empty(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
     rec["x"], rec["y"], rec["z"], rec["rgb"] = f32[:, 0], f32[:, 1], f32[:, 2], rgb
-    hdr = _pcd_header(n, "binary", fields="x y z rgb", size="4 4 4 4", typ="F F F U",
-                      count="1 1 1 1")  # fmt: skip
+    hdr = _pcd_header(
+        n, "binary", fields="x y z rgb", size="4 4 4 4", typ="F F F U", count="1 1 1 1"
+    )
     (tmp_path / "b.pcd").write_bytes(hdr.encode() + rec.tobytes())
     cols = f32[:, 0].tobytes() + f32[:, 1].tobytes() + f32[:, 2].tobytes() + rgb.tobytes()
     comp = _lzf_literals(cols)
     hdr_c = hdr.replace("DATA binary", "DATA binary_compressed")
-    (tmp_path / "c.pcd").write_bytes(hdr_c.encode() + np.array([len(comp), len(cols)], "<u4")
-                                     .tobytes() + comp)  # fmt: skip
+    (tmp_path / "c.pcd").write_bytes(
+        hdr_c.encode() + np.array([len(comp), len(cols)], "<u4").tobytes() + comp
+    )
     clouds = [read_point_cloud(tmp_path / f"{k}.pcd") for k in "abc"]
     for c in clouds:
         np.testing.assert_allclose(c.points, f32, atol=1e-6)
@@ -154,9 +169,14 @@ def test_pcd_truncated(tmp_path, pts):
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason=f"real scenes not found at {REAL}")
-@pytest.mark.parametrize("name,finite", [("milk_cartoon_all_small_clorox", 241407),
-                                         ("table_scene_mug_stereo_textured", 209280),
-                                         ("sac_plane_test", 3283)])  # fmt: skip
+@pytest.mark.parametrize(
+    "name,finite",
+    [
+        ("milk_cartoon_all_small_clorox", 241407),
+        ("table_scene_mug_stereo_textured", 209280),
+        ("sac_plane_test", 3283),
+    ],
+)
 def test_real_pcd_files_match_open3d(name, finite):
     import open3d as o3d
 
@@ -201,15 +221,18 @@ def test_off_with_modelnet_header_quirk(tmp_path):
 # --- bad files -------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name,content,problem", [
-    ("missing.ply", None, "no such file"),
-    ("empty.pcd", b"", "empty"),
-    ("cloud.obj", b"v 0 0 0\n", "unknown point cloud format"),
-    ("nan.xyz", b"nan nan nan\ninf 0 0\n", "no finite points"),
-    ("words.xyz", b"a b c\n", "not a table of numbers"),
-    ("two.xyz", b"1 2\n3 4\n", "at least 3 columns"),
-    ("depth.png", b"\x89PNG", "intrinsics"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "name,content,problem",
+    [
+        ("missing.ply", None, "no such file"),
+        ("empty.pcd", b"", "empty"),
+        ("cloud.obj", b"v 0 0 0\n", "unknown point cloud format"),
+        ("nan.xyz", b"nan nan nan\ninf 0 0\n", "no finite points"),
+        ("words.xyz", b"a b c\n", "not a table of numbers"),
+        ("two.xyz", b"1 2\n3 4\n", "at least 3 columns"),
+        ("depth.png", b"\x89PNG", "intrinsics"),
+    ],
+)
 def test_bad_files_raise_one_error_naming_the_file(tmp_path, name, content, problem):
     p = tmp_path / name
     if content is not None:
@@ -227,8 +250,9 @@ def test_depth_png_round_trip_and_back_projection(tmp_path):
     depth = np.full((6, 8), 1.5)
     depth[0, 0] = 0.0  # invalid pixel
     write_depth_png(tmp_path / "d.png", depth)
-    (tmp_path / "k.json").write_text(json.dumps({"width": 8, "height": 6, "intrinsic_matrix":
-                                                 [10, 0, 0, 0, 12, 0, 3.5, 2.5, 1]}))  # fmt: skip
+    (tmp_path / "k.json").write_text(
+        json.dumps({"width": 8, "height": 6, "intrinsic_matrix": [10, 0, 0, 0, 12, 0, 3.5, 2.5, 1]})
+    )
     K2 = read_intrinsics(tmp_path / "k.json")
     assert K2 == K
     c = read_depth_image(tmp_path / "d.png", K2)

@@ -44,8 +44,9 @@ def demo_scene(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     seen = seen[seen[:, 0] < 0.25]  # the end beyond x = 0.25 m is hidden by a neighbour
     seen = seen + rng.normal(0.0, 0.0015, seen.shape)
     # The bag as the camera sees it: yawed 25 degrees, slightly tilted, 1.8 m below the lens.
-    T_camera_bag = make_transform(euler_to_matrix(np.array([25.0, 3.0, 176.0]), "zyx"),
-                                  np.array([0.12, -0.05, 1.8]))  # fmt: skip
+    T_camera_bag = make_transform(
+        euler_to_matrix(np.array([25.0, 3.0, 176.0]), "zyx"), np.array([0.12, -0.05, 1.8])
+    )
     T_bag_camera = inverse(T_camera_bag)
     source = seen @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3]
     return template, source, T_bag_camera
@@ -61,8 +62,10 @@ def run_demo(out_dir: Path, method: str = "icp", seed: int = 0) -> DemoOutcome:
     if out_dir.exists() and not (out_dir / MARKER).exists():
         clash = [n for n in names if (out_dir / n).exists()]
         if clash:
-            raise BagregError(f"{out_dir} already holds {', '.join(clash)} that the demo did not "
-                              "write; choose another --out")  # fmt: skip
+            raise BagregError(
+                f"{out_dir} already holds {', '.join(clash)} that the demo did not "
+                "write; choose another --out"
+            )
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / MARKER).touch()
 
@@ -77,13 +80,20 @@ def run_demo(out_dir: Path, method: str = "icp", seed: int = 0) -> DemoOutcome:
     pos_err = float(err_t(inverse(T)[:3, 3], inverse(T_true)[:3, 3])) * 1000.0
 
     files = [out_dir / n for n in names]
-    plot_registration(source, template, T, files[0],
-                      title=f"{method}: rotation error {rot_err:.2f} deg, "
-                            f"position error {pos_err:.1f} mm")  # fmt: skip
-    report = {"result": result.to_json(), "T_template_source_true": T_true.tolist(),
-              "rotation_error_deg": rot_err, "position_error_mm": pos_err,
-              "scene": {"seed": seed, "template_points": len(template),
-                        "source_points": len(source)}}  # fmt: skip
+    plot_registration(
+        source,
+        template,
+        T,
+        files[0],
+        title=f"{method}: rotation error {rot_err:.2f} deg, position error {pos_err:.1f} mm",
+    )
+    report = {
+        "result": result.to_json(),
+        "T_template_source_true": T_true.tolist(),
+        "rotation_error_deg": rot_err,
+        "position_error_mm": pos_err,
+        "scene": {"seed": seed, "template_points": len(template), "source_points": len(source)},
+    }
     files[1].write_text(json.dumps(report, indent=2) + "\n")
     write_ply(files[2], source, overwrite=True)
     write_ply(files[3], template, overwrite=True)

@@ -47,15 +47,20 @@ def _read_h5(files: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             pts.append(data)
             labels.append(np.asarray(h["label"]).reshape(-1).astype(np.int64))
             if "name" in h:
-                names.append(np.array([n.decode() if isinstance(n, bytes) else str(n)
-                                       for n in h["name"][:]], dtype=object))  # fmt: skip
+                names.append(
+                    np.array(
+                        [n.decode() if isinstance(n, bytes) else str(n) for n in h["name"][:]],
+                        dtype=object,
+                    )
+                )
             else:
                 # official layout: ply_data_train0.h5 beside ply_data_train_0_id2file.json
                 m = re.match(r"(.*?)(\d+)$", f.stem)
                 src = f.parent / (f"{m[1]}_{m[2]}_id2file.json" if m else "-")
                 if src.exists():
-                    names.append(np.array([Path(s).stem for s in json.loads(src.read_text())],
-                                          dtype=object))  # fmt: skip
+                    names.append(
+                        np.array([Path(s).stem for s in json.loads(src.read_text())], dtype=object)
+                    )
                 else:
                     names.append(np.array([""] * len(data), dtype=object))
     return np.concatenate(pts), np.concatenate(labels), np.concatenate(names)
@@ -69,8 +74,9 @@ def _load(root: str, part: str) -> ModelNetFile:
     else:
         files = sorted(d.glob(f"ply_data_{part}*.h5"))
     if not files:
-        raise DataNotFoundError(f"{d}: no ModelNet40 {part} files ({part}.h5 or "
-                                f"ply_data_{part}*.h5)")  # fmt: skip
+        raise DataNotFoundError(
+            f"{d}: no ModelNet40 {part} files ({part}.h5 or ply_data_{part}*.h5)"
+        )
     names_file = d / "shape_names.txt"
     if not names_file.exists():
         raise DataNotFoundError(f"{d}: shape_names.txt is missing")
@@ -123,20 +129,34 @@ def make_split(
     if name == "paper":
         perm = rng.permutation(n_train)
         if n_train < 8500 or n_test < 1000:
-            raise BagregError(f"the paper split needs 8500 train and 1000 test shapes; "
-                              f"found {n_train} and {n_test}")  # fmt: skip
+            raise BagregError(
+                f"the paper split needs 8500 train and 1000 test shapes; "
+                f"found {n_train} and {n_test}"
+            )
         test = np.sort(rng.permutation(n_test)[:1000])
-        return SplitSpec(name, ("train", np.sort(perm[:7500])),
-                         ("train", np.sort(perm[7500:8500])), ("test", test))  # fmt: skip
+        return SplitSpec(
+            name,
+            ("train", np.sort(perm[:7500])),
+            ("train", np.sort(perm[7500:8500])),
+            ("test", test),
+        )
     if name == "official":
         perm = rng.permutation(n_train)
-        return SplitSpec(name, ("train", np.sort(perm[800:])), ("train", np.sort(perm[:800])),
-                         ("test", np.arange(n_test)))  # fmt: skip
+        return SplitSpec(
+            name,
+            ("train", np.sort(perm[800:])),
+            ("train", np.sort(perm[:800])),
+            ("test", np.arange(n_test)),
+        )
     if name == "unseen":
         seen = np.flatnonzero(train_labels < 20)
         perm = rng.permutation(seen)
-        return SplitSpec(name, ("train", np.sort(perm[500:])), ("train", np.sort(perm[:500])),
-                         ("test", np.flatnonzero(test_labels >= 20)))  # fmt: skip
+        return SplitSpec(
+            name,
+            ("train", np.sort(perm[500:])),
+            ("train", np.sort(perm[:500])),
+            ("test", np.flatnonzero(test_labels >= 20)),
+        )
     raise BagregError(f"unknown split {name!r}; choose one of {', '.join(SPLITS)}")
 
 

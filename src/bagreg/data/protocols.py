@@ -51,27 +51,34 @@ class PairProtocol:
 
     def __post_init__(self) -> None:
         if self.sampling not in SAMPLINGS:
-            raise BagregError(f"protocol {self.name}: sampling {self.sampling!r} is not one of "
-                              f"{', '.join(SAMPLINGS)}")  # fmt: skip
+            raise BagregError(
+                f"protocol {self.name}: sampling {self.sampling!r} is not one of "
+                f"{', '.join(SAMPLINGS)}"
+            )
         if not 0 <= self.max_angle_deg <= 180 or self.max_translation < 0:
-            raise BagregError(f"protocol {self.name}: max_angle_deg must be in [0, 180] and "
-                              "max_translation >= 0")  # fmt: skip
+            raise BagregError(
+                f"protocol {self.name}: max_angle_deg must be in [0, 180] and max_translation >= 0"
+            )
         if self.num_points < 1 or not 0 < self.crop_keep <= 1 or self.noise_std < 0:
-            raise BagregError(f"protocol {self.name}: num_points >= 1, 0 < crop_keep <= 1 and "
-                              "noise_std >= 0 are required")  # fmt: skip
+            raise BagregError(
+                f"protocol {self.name}: num_points >= 1, 0 < crop_keep <= 1 and "
+                "noise_std >= 0 are required"
+            )
 
 
 PROTOCOLS: dict[str, PairProtocol] = {
     "clean": PairProtocol("clean"),
     "noise": PairProtocol("noise", noise_std=0.01),
     "partial": PairProtocol("partial", sampling="partial", num_points=768),
-    "partial_noise": PairProtocol("partial_noise", sampling="partial", num_points=768,
-                                  noise_std=0.01),  # fmt: skip
+    "partial_noise": PairProtocol(
+        "partial_noise", sampling="partial", num_points=768, noise_std=0.01
+    ),
     "crop": PairProtocol("crop", sampling="crop", num_points=717, noise_std=0.01),
     "crop_clean": PairProtocol("crop_clean", sampling="crop", num_points=717),
     "resampled": PairProtocol("resampled", sampling="resampled", num_points=512),
-    "resampled_noise": PairProtocol("resampled_noise", sampling="resampled", num_points=512,
-                                    noise_std=0.01),  # fmt: skip
+    "resampled_noise": PairProtocol(
+        "resampled_noise", sampling="resampled", num_points=512, noise_std=0.01
+    ),
 }
 
 
@@ -154,8 +161,10 @@ def make_pair(shape: np.ndarray, p: PairProtocol, rng: np.random.Generator) -> R
         src_base = _plane_crop(shape, p.crop_keep, p.num_points, rng)
     else:  # resampled: two disjoint subsets, so no point appears in both clouds
         if 2 * p.num_points > m:
-            raise BagregError(f"protocol {p.name}: two disjoint sets of {p.num_points} points "
-                              f"need {2 * p.num_points}, the shape has {m}")  # fmt: skip
+            raise BagregError(
+                f"protocol {p.name}: two disjoint sets of {p.num_points} points "
+                f"need {2 * p.num_points}, the shape has {m}"
+            )
         perm = rng.permutation(m)
         tmpl, src_base = shape[perm[: p.num_points]], shape[perm[p.num_points : 2 * p.num_points]]
     # Shuffle so that no method can use the order as correspondences.
@@ -165,12 +174,14 @@ def make_pair(shape: np.ndarray, p: PairProtocol, rng: np.random.Generator) -> R
     source = (src_base - t) @ R  # row form of R^T (p - t): the template moved by T^-1
     source = source + _noise(source.shape, p, rng)
     tmpl = tmpl + _noise(tmpl.shape, p, rng)
-    return RegistrationPair(source.astype(np.float32), tmpl.astype(np.float32), T,
-                            shape.astype(np.float32))  # fmt: skip
+    return RegistrationPair(
+        source.astype(np.float32), tmpl.astype(np.float32), T, shape.astype(np.float32)
+    )
 
 
-def test_pair(shapes: np.ndarray, p: PairProtocol, index: int, seed: int = TEST_SEED
-              ) -> RegistrationPair:  # fmt: skip
+def test_pair(
+    shapes: np.ndarray, p: PairProtocol, index: int, seed: int = TEST_SEED
+) -> RegistrationPair:
     """Test pair ``index``: shape ``index`` of ``shapes`` ``(S, M, 3)``, generator (seed, index).
 
     Every method evaluated on ``(shapes, p, seed)`` sees exactly the same pairs.

@@ -24,8 +24,9 @@ def _wrap_deg(a: np.ndarray) -> np.ndarray:
 def euler_error(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
     """Signed differences ``(*, 3)`` of the ``zyx`` Euler angles (scipy ``as_euler('zyx')``),
     degrees, wrapped to [-180, 180) so that 179 vs -179 counts as 2 degrees."""
-    return _wrap_deg(matrix_to_euler(np.asarray(R_pred), "zyx")
-                     - matrix_to_euler(np.asarray(R_gt), "zyx"))  # fmt: skip
+    return _wrap_deg(
+        matrix_to_euler(np.asarray(R_pred), "zyx") - matrix_to_euler(np.asarray(R_gt), "zyx")
+    )
 
 
 def mae_r(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
@@ -65,8 +66,10 @@ def err_r(R_pred: np.ndarray, R_gt: np.ndarray) -> np.ndarray:
     D = np.swapaxes(np.asarray(R_pred), -1, -2) @ np.asarray(R_gt)
     cos = (np.trace(D, axis1=-2, axis2=-1) - 1.0) / 2.0
     # sin from the skew part: exact near 0 where arccos loses half the digits.
-    sk = np.stack([D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0],
-                   D[..., 1, 0] - D[..., 0, 1]], axis=-1)  # fmt: skip
+    sk = np.stack(
+        [D[..., 2, 1] - D[..., 1, 2], D[..., 0, 2] - D[..., 2, 0], D[..., 1, 0] - D[..., 0, 1]],
+        axis=-1,
+    )
     sin = np.linalg.norm(sk, axis=-1) / 2.0
     return np.degrees(np.arctan2(sin, cos))
 
@@ -104,8 +107,9 @@ def chamfer_modified(
     from scipy.spatial import cKDTree
 
     src_moved = apply(np.asarray(T_pred, np.float64), np.asarray(source, np.float64))
-    raw_moved = apply(np.asarray(T_pred) @ inverse(np.asarray(T_gt, np.float64)),
-                      np.asarray(raw, np.float64))  # fmt: skip
+    raw_moved = apply(
+        np.asarray(T_pred) @ inverse(np.asarray(T_gt, np.float64)), np.asarray(raw, np.float64)
+    )
     d1, _ = cKDTree(raw).query(src_moved)
     d2, _ = cKDTree(raw_moved).query(np.asarray(template, np.float64))
     return float(np.mean(d1**2) + np.mean(d2**2))
@@ -142,9 +146,17 @@ def pair_metrics(
     ch = float("nan")
     if source is not None and template is not None and raw is not None:
         ch = chamfer_modified(source, template, raw, T_pred, T_gt)
-    return PairMetrics(float(mae_r(Rp, Rg)), float(mse_r(Rp, Rg)), float(euler_l2_r(Rp, Rg)),
-                       float(err_r(Rp, Rg)), float(mae_t(tp, tg)), float(mse_t(tp, tg)),
-                       float(err_t(tp, tg)), ch, float(time_ms))  # fmt: skip
+    return PairMetrics(
+        float(mae_r(Rp, Rg)),
+        float(mse_r(Rp, Rg)),
+        float(euler_l2_r(Rp, Rg)),
+        float(err_r(Rp, Rg)),
+        float(mae_t(tp, tg)),
+        float(mse_t(tp, tg)),
+        float(err_t(tp, tg)),
+        ch,
+        float(time_ms),
+    )
 
 
 RECALL_THRESHOLDS = ((1.0, 0.01), (5.0, 0.05))
@@ -172,7 +184,7 @@ class MetricSummary:
     PAPER_COLUMNS = ("mae_r", "rmse_r", "err_r", "mae_t", "rmse_t", "err_t")
 
     def paper_columns(self) -> tuple[float, ...]:
-        """MAE(R), RMSE(R), Error(R), MAE(t), RMSE(t), Error(t), as the paper's tables order them."""
+        """MAE(R), RMSE(R), Error(R), MAE(t), RMSE(t), Error(t): the paper's column order."""
         return tuple(getattr(self, c) for c in self.PAPER_COLUMNS)
 
     def as_dict(self) -> dict[str, float]:
@@ -183,8 +195,9 @@ def summarize(results: Sequence[PairMetrics]) -> MetricSummary:
     """Averages per-pair metrics; DCP-style RMSEs pool squared errors over pairs and axes."""
     if not results:
         raise ValueError("summarize: no results to summarise")
-    a = {f: np.array([getattr(r, f) for r in results], dtype=np.float64)
-         for f in PairMetrics._fields}  # fmt: skip
+    a = {
+        f: np.array([getattr(r, f) for r in results], dtype=np.float64) for f in PairMetrics._fields
+    }
 
     def recall(deg: float, dist: float) -> float:
         return float(np.mean((a["err_r"] < deg) & (a["err_t"] < dist)))

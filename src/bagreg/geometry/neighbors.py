@@ -27,9 +27,7 @@ def square_distance(query: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
 
 
 @numpy_in_numpy_out
-def knn(
-    query: torch.Tensor, ref: torch.Tensor, k: int, chunk: int = 4096
-) -> KNNResult:
+def knn(query: torch.Tensor, ref: torch.Tensor, k: int, chunk: int = 4096) -> KNNResult:
     """The ``k`` nearest points of ``ref`` ``(B, N, C)`` for each of ``query`` ``(B, M, C)``.
 
     Queries are processed in chunks of ``chunk`` rows so memory stays ``O(chunk * N)``.
@@ -39,8 +37,10 @@ def knn(
     if unbatched:
         query, ref = query[None], ref[None]
     if query.dim() != 3 or ref.dim() != 3 or query.shape[-1] != ref.shape[-1]:
-        raise ValueError(f"knn: expected (B, M, C) and (B, N, C); got {tuple(query.shape)} "
-                         f"and {tuple(ref.shape)}")  # fmt: skip
+        raise ValueError(
+            f"knn: expected (B, M, C) and (B, N, C); got {tuple(query.shape)} "
+            f"and {tuple(ref.shape)}"
+        )
     if not 1 <= k <= ref.shape[1]:
         raise ValueError(f"knn: k={k} must be between 1 and the reference size {ref.shape[1]}")
     dists, idxs = [], []

@@ -33,8 +33,10 @@ def weighted_procrustes(
     True
     """
     if source.shape != target.shape or source.shape[-1] != 3 or source.dim() != 3:
-        raise ValueError(f"source and target must both be (B, N, 3); got {tuple(source.shape)} "
-                         f"and {tuple(target.shape)}")  # fmt: skip
+        raise ValueError(
+            f"source and target must both be (B, N, 3); got {tuple(source.shape)} "
+            f"and {tuple(target.shape)}"
+        )
     if weights is None:
         weights = source.new_ones(source.shape[:2])
     w = weights / (weights.sum(dim=1, keepdim=True) + eps)  # (B, N)

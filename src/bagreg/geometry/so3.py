@@ -53,17 +53,45 @@ def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
     # Four candidate quaternions (unnormalised), each well conditioned in one region.
     cand = torch.stack(
         [
-            torch.stack([1 + m00 + m11 + m22, m[..., 2, 1] - m[..., 1, 2],
-                         m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], -1),
-            torch.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m00 - m11 - m22,
-                         m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-            torch.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                         1 - m00 + m11 - m22, m[..., 1, 2] + m[..., 2, 1]], -1),
-            torch.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0],
-                         m[..., 1, 2] + m[..., 2, 1], 1 - m00 - m11 + m22], -1),
+            torch.stack(
+                [
+                    1 + m00 + m11 + m22,
+                    m[..., 2, 1] - m[..., 1, 2],
+                    m[..., 0, 2] - m[..., 2, 0],
+                    m[..., 1, 0] - m[..., 0, 1],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    m[..., 2, 1] - m[..., 1, 2],
+                    1 + m00 - m11 - m22,
+                    m[..., 0, 1] + m[..., 1, 0],
+                    m[..., 0, 2] + m[..., 2, 0],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    m[..., 0, 2] - m[..., 2, 0],
+                    m[..., 0, 1] + m[..., 1, 0],
+                    1 - m00 + m11 - m22,
+                    m[..., 1, 2] + m[..., 2, 1],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    m[..., 1, 0] - m[..., 0, 1],
+                    m[..., 0, 2] + m[..., 2, 0],
+                    m[..., 1, 2] + m[..., 2, 1],
+                    1 - m00 - m11 + m22,
+                ],
+                -1,
+            ),
         ],
         dim=-2,
-    )  # (*, 4 candidates, 4)  # fmt: skip
+    )  # (*, 4 candidates, 4)
     diag = torch.stack([m00 + m11 + m22, m00, m11, m22], dim=-1)  # (*, 4)
     best = diag.argmax(dim=-1)  # (*,)
     q = torch.gather(cand, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
@@ -115,12 +143,16 @@ def _elementary(axis: int, angle: torch.Tensor) -> torch.Tensor:
 
 def _parse_seq(seq: str) -> tuple[list[int], bool]:
     if len(seq) != 3 or not (seq.islower() or seq.isupper()):
-        raise ValueError(f"Euler sequence {seq!r}: expected three axes, all lower-case "
-                         "(extrinsic, e.g. 'zyx') or all upper-case (intrinsic, e.g. 'ZYX')")  # fmt: skip
+        raise ValueError(
+            f"Euler sequence {seq!r}: expected three axes, all lower-case "
+            "(extrinsic, e.g. 'zyx') or all upper-case (intrinsic, e.g. 'ZYX')"
+        )
     axes = [_AXES.get(c.lower(), -1) for c in seq]
     if -1 in axes or len(set(axes)) != 3:
-        raise ValueError(f"Euler sequence {seq!r}: only Tait-Bryan sequences of three "
-                         "distinct axes from x, y, z are supported")  # fmt: skip
+        raise ValueError(
+            f"Euler sequence {seq!r}: only Tait-Bryan sequences of three "
+            "distinct axes from x, y, z are supported"
+        )
     return axes, seq.isupper()
 
 
@@ -242,4 +274,3 @@ def is_rotation_matrix(R: torch.Tensor, atol: float = 1e-6) -> torch.Tensor:
     eye = torch.eye(3, dtype=R.dtype, device=R.device)
     ortho = (R @ R.transpose(-1, -2) - eye).abs().amax(dim=(-1, -2)) <= atol
     return ortho & ((torch.linalg.det(R) - 1).abs() <= atol)
-

@@ -69,12 +69,21 @@ def read_intrinsics(path: str | os.PathLike) -> CameraIntrinsics:
             K = np.asarray(d["K"], dtype=np.float64).reshape(3, 3)
         else:
             K = np.array([[d["fx"], 0, d["cx"]], [0, d["fy"], d["cy"]], [0, 0, 1]], np.float64)
-        return CameraIntrinsics(int(d["width"]), int(d["height"]), float(K[0, 0]),
-                                float(K[1, 1]), float(K[0, 2]), float(K[1, 2]),
-                                float(d.get("depth_scale", 1000.0)))  # fmt: skip
+        return CameraIntrinsics(
+            int(d["width"]),
+            int(d["height"]),
+            float(K[0, 0]),
+            float(K[1, 1]),
+            float(K[0, 2]),
+            float(K[1, 2]),
+            float(d.get("depth_scale", 1000.0)),
+        )
     except (KeyError, TypeError, ValueError) as e:
-        raise PointCloudFileError(path, f"intrinsics JSON lacks or mangles a field ({e}); "
-                                        "expected width, height, fx, fy, cx, cy") from None  # fmt: skip
+        raise PointCloudFileError(
+            path,
+            f"intrinsics JSON lacks or mangles a field ({e}); "
+            "expected width, height, fx, fy, cx, cy",
+        ) from None
 
 
 def depth_to_points(depth_m: np.ndarray, K: CameraIntrinsics) -> np.ndarray:
@@ -104,11 +113,15 @@ def read_depth_image(png: str | os.PathLike, intrinsics: CameraIntrinsics) -> Po
     except OSError as e:
         raise PointCloudFileError(png, f"not a readable image ({e})") from None
     if depth.ndim != 2 or depth.dtype.kind not in "uif":
-        raise PointCloudFileError(png, f"expected a single-channel depth image, got "
-                                       f"{depth.dtype} of shape {depth.shape}")  # fmt: skip
+        raise PointCloudFileError(
+            png, f"expected a single-channel depth image, got {depth.dtype} of shape {depth.shape}"
+        )
     if depth.shape != (intrinsics.height, intrinsics.width):
-        raise PointCloudFileError(png, f"image is {depth.shape[1]}x{depth.shape[0]} but the "
-                                       f"intrinsics are {intrinsics.width}x{intrinsics.height}")  # fmt: skip
+        raise PointCloudFileError(
+            png,
+            f"image is {depth.shape[1]}x{depth.shape[0]} but the "
+            f"intrinsics are {intrinsics.width}x{intrinsics.height}",
+        )
     pts = depth_to_points(depth.astype(np.float64) / intrinsics.depth_scale, intrinsics)
     return finite_cloud(pts.reshape(-1, 3), grid_shape=depth.shape)
 
@@ -121,6 +134,8 @@ def write_depth_png(
 
     d = np.where(np.isfinite(depth_m), depth_m * depth_scale, 0)
     if d.max(initial=0) > 65535:
-        raise BagregError(f"depth up to {np.nanmax(depth_m):.2f} m does not fit 16 bits at "
-                          f"depth_scale={depth_scale}")  # fmt: skip
+        raise BagregError(
+            f"depth up to {np.nanmax(depth_m):.2f} m does not fit 16 bits at "
+            f"depth_scale={depth_scale}"
+        )
     Image.fromarray(np.round(d).astype(np.uint16)).save(path)

@@ -41,11 +41,16 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
     elif suffix == ".off":
         cloud = finite_cloud(read_off(path).vertices)
     elif suffix in (".png", ".tif", ".tiff"):
-        raise PointCloudFileError(path, "a depth image needs camera intrinsics; pass them "
-                                        "(for example --intrinsics camera.json)")  # fmt: skip
+        raise PointCloudFileError(
+            path,
+            "a depth image needs camera intrinsics; pass them "
+            "(for example --intrinsics camera.json)",
+        )
     else:
-        raise PointCloudFileError(path, f"unknown point cloud format {suffix!r}; supported: "
-                                        + ", ".join(POINT_CLOUD_SUFFIXES))  # fmt: skip
+        raise PointCloudFileError(
+            path,
+            f"unknown point cloud format {suffix!r}; supported: " + ", ".join(POINT_CLOUD_SUFFIXES),
+        )
     if len(cloud) == 0:
         what = f" (all {cloud.num_dropped} points are NaN/inf)" if cloud.num_dropped else ""
         raise PointCloudFileError(path, f"no finite points{what}")
@@ -74,7 +79,9 @@ def _read_text(path: Path) -> PointCloud:
     except ValueError as e:
         raise PointCloudFileError(path, f"not a table of numbers ({e})") from None
     if arr.shape[1] < 3:
-        raise PointCloudFileError(path, f"expected at least 3 columns (x y z), found {arr.shape[1]}")
+        raise PointCloudFileError(
+            path, f"expected at least 3 columns (x y z), found {arr.shape[1]}"
+        )
     normals = arr[:, 3:6] if arr.shape[1] >= 6 and path.suffix.lower() == ".xyz" else None
     return finite_cloud(arr[:, :3], normals=normals)
 
@@ -91,8 +98,10 @@ def _read_numpy(path: Path) -> PointCloud:
             if key is None and len(keys) == 1:
                 key = keys[0]
             if key is None:
-                raise PointCloudFileError(path, f"NPZ has arrays {keys}; name the points "
-                                                "'points' (or store a single array)")  # fmt: skip
+                raise PointCloudFileError(
+                    path,
+                    f"NPZ has arrays {keys}; name the points 'points' (or store a single array)",
+                )
             arr = loaded[key]
     else:
         arr = loaded
@@ -131,8 +140,9 @@ def read_off(path: str | os.PathLike) -> Mesh:
     except (IndexError, ValueError):
         raise PointCloudFileError(path, f"OFF counts line {rest!r} is not 'V F E'") from None
     if len(body) < nv + nf:
-        raise PointCloudFileError(path, f"truncated: {nv} vertices and {nf} faces declared, "
-                                        f"{len(body)} lines present")  # fmt: skip
+        raise PointCloudFileError(
+            path, f"truncated: {nv} vertices and {nf} faces declared, {len(body)} lines present"
+        )
     try:
         verts = np.array([ln.split()[:3] for ln in body[:nv]], dtype=np.float64).reshape(nv, 3)
         polys = [np.array(ln.split(), dtype=np.int64) for ln in body[nv : nv + nf]]

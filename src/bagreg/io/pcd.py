@@ -10,8 +10,18 @@ import numpy as np
 from bagreg.errors import PointCloudFileError
 from bagreg.io.types import PointCloud, finite_cloud
 
-_HEADER_KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT",
-                "POINTS", "DATA")  # fmt: skip
+_HEADER_KEYS = (
+    "VERSION",
+    "FIELDS",
+    "SIZE",
+    "TYPE",
+    "COUNT",
+    "WIDTH",
+    "HEIGHT",
+    "VIEWPOINT",
+    "POINTS",
+    "DATA",
+)
 
 
 def lzf_decompress(data: bytes | memoryview, out_len: int) -> bytes:
@@ -116,8 +126,10 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         text = raw[offset:].decode("ascii", errors="replace").split()
         per_point = sum(int(np.prod(dt[f].shape or (1,))) for f in names)
         if len(text) < n * per_point:
-            raise PointCloudFileError(path, f"truncated: {n} points of {per_point} values expected,"
-                                            f" found {len(text)} values")  # fmt: skip
+            raise PointCloudFileError(
+                path,
+                f"truncated: {n} points of {per_point} values expected, found {len(text)} values",
+            )
         vals = np.array(text[: n * per_point], dtype=np.float64).reshape(n, per_point)
         rec = np.zeros(n, dtype=dt)
         col = 0
@@ -127,8 +139,10 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
             col += width_f
     elif mode == "binary":
         if offset + n * dt.itemsize > len(raw):
-            raise PointCloudFileError(path, f"truncated: {n} points need {n * dt.itemsize} bytes, "
-                                            f"{len(raw) - offset} left")  # fmt: skip
+            raise PointCloudFileError(
+                path,
+                f"truncated: {n} points need {n * dt.itemsize} bytes, {len(raw) - offset} left",
+            )
         rec = np.frombuffer(raw, dt, n, offset)
     elif mode == "binary_compressed":
         if offset + 8 > len(raw):
@@ -136,11 +150,13 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         csize, usize = np.frombuffer(raw, "<u4", 2, offset)
         block = raw[offset + 8 : offset + 8 + int(csize)]
         if len(block) < csize:
-            raise PointCloudFileError(path, f"truncated: compressed block of {csize} bytes, "
-                                            f"{len(block)} present")  # fmt: skip
+            raise PointCloudFileError(
+                path, f"truncated: compressed block of {csize} bytes, {len(block)} present"
+            )
         if usize != n * dt.itemsize:
-            raise PointCloudFileError(path, f"compressed size {usize} does not match {n} points "
-                                            f"of {dt.itemsize} bytes")  # fmt: skip
+            raise PointCloudFileError(
+                path, f"compressed size {usize} does not match {n} points of {dt.itemsize} bytes"
+            )
         try:
             buf = lzf_decompress(block, int(usize))
         except (ValueError, IndexError) as e:
@@ -151,8 +167,9 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         for f in names:
             sub = dt[f]
             nbytes = sub.itemsize * n
-            rec[f] = np.frombuffer(buf, sub.base, n * max(1, int(np.prod(sub.shape))), pos
-                                   ).reshape(rec[f].shape)  # fmt: skip
+            rec[f] = np.frombuffer(buf, sub.base, n * max(1, int(np.prod(sub.shape))), pos).reshape(
+                rec[f].shape
+            )
             pos += nbytes
     else:
         raise PointCloudFileError(path, f"unsupported PCD DATA mode {mode!r}")

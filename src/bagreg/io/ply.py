@@ -12,11 +12,23 @@ from bagreg.errors import BagregError, PointCloudFileError
 from bagreg.io.types import Mesh, PointCloud, finite_cloud
 
 _TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}  # fmt: skip
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
 
 
 class _Prop(NamedTuple):
@@ -78,8 +90,9 @@ def _read_elements(path: Path, wanted: set[str]) -> dict[str, np.ndarray | list[
             block = lines[row : row + el.count]
             row += el.count
             if len(block) < el.count or (el.count and not block[-1].strip()):
-                raise PointCloudFileError(path, f"truncated: element '{el.name}' should have "
-                                                f"{el.count} rows")  # fmt: skip
+                raise PointCloudFileError(
+                    path, f"truncated: element '{el.name}' should have {el.count} rows"
+                )
             if el.name not in wanted:
                 continue
             if any(p.count_dtype for p in el.props):
@@ -89,8 +102,9 @@ def _read_elements(path: Path, wanted: set[str]) -> dict[str, np.ndarray | list[
                 vals = np.array(" ".join(block).split(), dtype=np.float64)
                 vals = vals.reshape(el.count, len(el.props))
             except ValueError:
-                raise PointCloudFileError(path, f"element '{el.name}': rows are not "
-                                                f"{len(el.props)} numbers each") from None  # fmt: skip
+                raise PointCloudFileError(
+                    path, f"element '{el.name}': rows are not {len(el.props)} numbers each"
+                ) from None
             rec = np.empty(el.count, dtype=[(p.name, "f8") for p in el.props])
             for j, p in enumerate(el.props):
                 rec[p.name] = vals[:, j]
@@ -103,8 +117,10 @@ def _read_elements(path: Path, wanted: set[str]) -> dict[str, np.ndarray | list[
             dt = np.dtype([(p.name, order + p.dtype) for p in el.props])
             need = dt.itemsize * el.count
             if offset + need > len(raw):
-                raise PointCloudFileError(path, f"truncated: element '{el.name}' needs {need} "
-                                                f"bytes, {len(raw) - offset} left")  # fmt: skip
+                raise PointCloudFileError(
+                    path,
+                    f"truncated: element '{el.name}' needs {need} bytes, {len(raw) - offset} left",
+                )
             if el.name in wanted:
                 out[el.name] = np.frombuffer(raw, dt, el.count, offset)
             offset += need
@@ -182,9 +198,7 @@ def read_ply_mesh(path: str | os.PathLike) -> Mesh:
 
 def triangulate(polygons: list[np.ndarray]) -> np.ndarray:
     """Polygons (lists of vertex indices) -> triangles ``(F, 3)`` by fans from vertex 0."""
-    tris = [
-        (poly[0], poly[i], poly[i + 1]) for poly in polygons for i in range(1, len(poly) - 1)
-    ]
+    tris = [(poly[0], poly[i], poly[i + 1]) for poly in polygons for i in range(1, len(poly) - 1)]
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
 
 
@@ -219,8 +233,12 @@ def write_ply(
         c = np.clip(np.round(np.asarray(colors, np.float64) * 255.0), 0, 255).astype(np.uint8)
         rec["red"], rec["green"], rec["blue"] = c.T
     names = {"<f4": "float", "u1": "uchar"}
-    header = ["ply", "format binary_little_endian 1.0", "comment written by bagreg",
-              f"element vertex {len(points)}"]  # fmt: skip
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        "comment written by bagreg",
+        f"element vertex {len(points)}",
+    ]
     header += [f"property {names[t]} {n}" for n, t in fields]
     header.append("end_header\n")
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,8 @@ class PointCloud(NamedTuple):
         colors: ``(N, 3)`` float64 in [0, 1], or ``None``.
         normals: ``(N, 3)`` float64, or ``None``.
         num_dropped: how many points of the file were non-finite (NaN/inf) and dropped.
-        grid_shape: ``(H, W)`` of an organised cloud (depth image, organised PCD/NPY), else ``None``.
+        grid_shape: ``(H, W)`` of an organised cloud (depth image, organised PCD/NPY), or
+            ``None``.
         pixel_index: ``(N,)`` int64 flat index ``row * W + col`` of each kept point in the
             grid, or ``None`` for unorganised clouds.
     """

@@ -71,12 +71,15 @@ def check_cloud(points: np.ndarray, what: str) -> np.ndarray:
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise BagregError(f"{what}: expected an (N, 3) array of points, got shape {arr.shape}")
     if arr.shape[0] < MIN_POINTS:
-        raise BagregError(f"{what}: {arr.shape[0]} points; registration needs at least "
-                          f"{MIN_POINTS}")  # fmt: skip
+        raise BagregError(
+            f"{what}: {arr.shape[0]} points; registration needs at least {MIN_POINTS}"
+        )
     arr = arr.astype(np.float64)
     if not np.isfinite(arr).all():
-        raise BagregError(f"{what}: {int((~np.isfinite(arr).all(1)).sum())} points are NaN or "
-                          "infinite; drop them first (the readers do)")  # fmt: skip
+        raise BagregError(
+            f"{what}: {int((~np.isfinite(arr).all(1)).sum())} points are NaN or "
+            "infinite; drop them first (the readers do)"
+        )
     if np.ptp(arr, axis=0).max() == 0:
         raise BagregError(f"{what}: all points are identical; there is no shape to register")
     return arr
@@ -142,14 +145,18 @@ class RegistrationMethod(ABC):
         elapsed = (time.perf_counter() - start) * 1000.0
         T = np.asarray(out.T_template_source, dtype=np.float64)
         if not np.isfinite(T).all():
-            raise BagregError(f"method {self.name} produced a non-finite pose; the input may be "
-                              "degenerate (collinear, planar or far too few points)")  # fmt: skip
+            raise BagregError(
+                f"method {self.name} produced a non-finite pose; the input may be "
+                "degenerate (collinear, planar or far too few points)"
+            )
         dist = self.inlier_factor * median_spacing(tmpl)
         fitness, rmse = alignment_quality(src, tmpl, T, dist)
-        return RegistrationResult(self.name, T, fitness, rmse, bool(out.converged),
-                                  int(out.iterations), elapsed, dist)  # fmt: skip
+        return RegistrationResult(
+            self.name, T, fitness, rmse, bool(out.converged), int(out.iterations), elapsed, dist
+        )
 
     @abstractmethod
-    def _align(self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
-               ) -> Alignment:  # fmt: skip
+    def _align(
+        self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
+    ) -> Alignment:
         """The method's own work on validated float64 clouds."""

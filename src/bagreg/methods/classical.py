@@ -54,15 +54,18 @@ class ICP(RegistrationMethod):
     description: ClassVar[str] = "ICP point-to-point (Open3D), coarse-to-fine, local"
     requires: ClassVar[tuple[str, ...]] = ("open3d",)
 
-    def _align(self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
-               ) -> Alignment:  # fmt: skip
+    def _align(
+        self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
+    ) -> Alignment:
         import open3d as o3d
 
         reg = o3d.pipelines.registration
         src, tmpl = _o3d_cloud(source), _o3d_cloud(template)
         if self.point_to_plane:
             radius = 4.0 * median_spacing(template)
-            tmpl.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius, self.normal_neighbours))
+            tmpl.estimate_normals(
+                o3d.geometry.KDTreeSearchParamHybrid(radius, self.normal_neighbours)
+            )
             estimation = reg.TransformationEstimationPointToPlane()
         else:
             estimation = reg.TransformationEstimationPointToPoint()

@@ -1,0 +1,92 @@
+"""The command line as a user runs it: a real process, its stdout, stderr and exit code."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bagreg.eval.metrics import err_r
+from bagreg.geometry import apply, axis_angle_to_matrix, inverse, make_transform
+from bagreg.io import write_ply
+
+BAGREG = [sys.executable, "-m", "bagreg.cli"]
+
+
+def run(*args, cwd=None):
+    return subprocess.run([*BAGREG, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+
+
+def test_help_and_methods():
+    r = run("--help")
+    assert r.returncode == 0 and "register" in r.stdout and "demo" in r.stdout
+    r = run("methods")
+    assert r.returncode == 0 and "icp" in r.stdout and "usable" in r.stdout
+    listed = json.loads(run("methods", "--json").stdout)
+    assert {m["name"] for m in listed} >= {"icp", "icp_plane"}
+
+
+def test_register_recovers_20_degrees_on_modelnet(tmp_path, modelnet_test):
+    tmpl = modelnet_test.points[0].astype(np.float64)  # airplane_0627
+    T = make_transform(
+        axis_angle_to_matrix(np.radians(20.0) * np.array([0.0, 0.6, 0.8])),
+        np.array([0.1, -0.2, 0.05]),
+    )
+    src = apply(inverse(T), tmpl)[np.random.default_rng(0).permutation(1024)]
+    write_ply(tmp_path / "a.ply", src)
+    write_ply(tmp_path / "b.ply", tmpl)
+    r = run(
+        "register", str(tmp_path / "a.ply"), str(tmp_path / "b.ply"), "--method", "icp", "--json"
+    )
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    T_est = np.asarray(out["T_template_source"])
+    assert err_r(T_est[:3, :3], T[:3, :3]) < 0.5
+    assert np.linalg.norm(T_est[:3, 3] - T[:3, 3]) < 0.01
+    assert np.isclose(np.linalg.norm(out["quaternion_wxyz"]), 1.0)
+    # the human-readable form and ICP refinement work too
+    r = run("register", str(tmp_path / "a.ply"), str(tmp_path / "b.ply"), "--refine", "icp")
+    assert r.returncode == 0 and "icp+icp" in r.stdout and "T_template_source" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["register", "missing.ply", "missing2.ply"], "missing.ply: no such file"),
+        (["register", "x.ply", "x.ply", "--method", "nope"], "unknown method 'nope'"),
+        (["register", "x.ply", "x.ply", "--weights", "w.pt"], "--weights does not apply"),
+    ],
+)
+def test_user_errors_are_one_line_and_exit_2(tmp_path, args, message):
+    write_ply(tmp_path / "x.ply", np.random.default_rng(0).normal(size=(50, 3)))
+    r = run(*args, cwd=tmp_path)
+    assert r.returncode == 2
+    assert message in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_demo_writes_its_results_and_protects_other_files(tmp_path):
+    r = run("demo", "--out", str(tmp_path / "d"))
+    assert r.returncode == 0, r.stderr
+    assert "rotation" in r.stdout and "T_bag_camera" in r.stdout
+    report = json.loads((tmp_path / "d" / "result.json").read_text())
+    assert report["rotation_error_deg"] < 2.0 and report["position_error_mm"] < 10.0
+    assert (tmp_path / "d" / "demo.png").stat().st_size > 10_000
+    assert run("demo", "--out", str(tmp_path / "d")).returncode == 0  # its own folder: rerun ok
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "demo.png").write_bytes(b"my picture")
+    r = run("demo", "--out", str(tmp_path / "mine"))
+    assert r.returncode == 2 and "demo.png" in r.stderr
+    assert (tmp_path / "mine" / "demo.png").read_bytes() == b"my picture"
+
+
+def test_demo_error_is_measured_not_assumed():
+    from bagreg.app.demo import demo_scene
+    from bagreg.methods import get_method
+
+    template, source, T_true = demo_scene(seed=3)
+    res = get_method("icp").register(source, template)  # without the downward-camera prior
+    assert err_r(res.T_template_source[:3, :3], T_true[:3, :3]) > 20.0
+    assert Path(__file__).exists()
