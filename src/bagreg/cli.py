@@ -149,6 +149,56 @@ def demo_cmd(
     typer.echo(f"  wrote             {', '.join(str(f) for f in o.files)}")
 
 
+@app.command("preprocess")
+def preprocess_cmd(
+    scene: Annotated[Path, typer.Argument(help="Camera frame (PLY, PCD, XYZ, NPY; or depth PNG).")],
+    out: Annotated[Path, typer.Option(help="Folder for the stage clouds, summary and picture.")],
+    config: Annotated[
+        Path | None, typer.Option(help="YAML overriding the preprocessing defaults.")
+    ] = None,
+    intrinsics: Annotated[
+        Path | None, typer.Option(help="Intrinsics JSON, when SCENE is a depth PNG.")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Write into a folder that is not empty.")] = False,
+) -> None:
+    """Remove the background plane and outliers, cluster the objects, sample each one."""
+    from bagreg.config import load_yaml, to_dict
+    from bagreg.io import read_depth_image, read_intrinsics, read_point_cloud
+    from bagreg.preprocess import PreprocessConfig, preprocess
+    from bagreg.preprocess.report import write_segmentation
+
+    cfg = load_yaml(PreprocessConfig, config)
+    if out.exists() and any(out.iterdir()) and not force:
+        raise BagregError(f"{out} is not empty; choose another --out or pass --force")
+    if scene.suffix.lower() == ".png":
+        if intrinsics is None:
+            raise BagregError(f"{scene} is a depth image: pass --intrinsics camera.json")
+        cloud = read_depth_image(scene, read_intrinsics(intrinsics))
+    else:
+        cloud = read_point_cloud(scene)
+    seg = preprocess(cloud.points, cfg)
+    write_segmentation(seg, out, to_dict(cfg))
+    plane = seg.plane
+    typer.echo(
+        f"{scene}: {len(cloud)} points ({cloud.num_dropped} non-finite dropped), "
+        f"{len(seg.points)} after crop/voxel"
+    )
+    if plane is not None:
+        typer.echo(
+            f"  plane       normal [{', '.join(f'{v:.3f}' for v in plane.normal)}], "
+            f"{plane.offset:.3f} m from the camera, {plane.inlier_fraction:.1%} of points"
+        )
+    for i, inst in enumerate(seg.instances):
+        typer.echo(
+            f"  instance {i:<2} {len(inst.points):>6} points, top {inst.height:.3f} m "
+            f"above the plane, centre [{', '.join(f'{v:.3f}' for v in inst.centroid)}]"
+        )
+    typer.echo("  time        " + ", ".join(f"{k} {v:.0f} ms" for k, v in seg.timings_ms.items()))
+    for w in seg.warnings:
+        typer.echo(f"  warning: {w}", err=True)
+    typer.echo(f"  wrote       {out}/ (stage PLYs, summary.json, segmentation.png)")
+
+
 def main() -> None:
     """Console entry point: user errors become one line on stderr and exit code 2."""
     try:

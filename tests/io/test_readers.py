@@ -16,7 +16,18 @@ from bagreg.io import (
 )
 from bagreg.io.pcd import lzf_decompress
 
-REAL = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "real_scenes"
+
+def _real_scenes() -> Path:
+    from bagreg.data import find_dataset
+    from bagreg.errors import DataNotFoundError
+
+    try:
+        return find_dataset(("real_scenes",))
+    except DataNotFoundError:
+        return Path("real_scenes-not-found")
+
+
+REAL = _real_scenes()
 
 
 @pytest.fixture

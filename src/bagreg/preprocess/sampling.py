@@ -1,0 +1,85 @@
+"""Voxel-grid downsampling and farthest point sampling (the paper's section 2.4)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bagreg.errors import BagregError
+
+
+def voxel_downsample(points: np.ndarray, voxel: float, backend: str = "numpy") -> np.ndarray:
+    """Averages the points ``(N, 3)`` falling in each cube of side ``voxel`` -> ``(M, 3)``.
+
+    ``numpy``: output ordered by voxel (x-major, then y, then z), deterministic; the
+    reference. ``open3d``: ``voxel_down_sample``, the same averages in Open3D's order, 2-5x
+    faster on large frames (benchmarks/bm_preprocess.py). A dense count over the grid was
+    tried and is slower than sorting the keys: flying pixels make the grid millions of cells.
+    """
+    if voxel <= 0:
+        raise BagregError(f"voxel size must be positive, got {voxel}")
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    if backend == "open3d":
+        import open3d as o3d
+
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+        return np.asarray(pc.voxel_down_sample(voxel).points)
+    if backend != "numpy":
+        raise BagregError(f"unknown voxel backend {backend!r}; use numpy or open3d")
+    keys = ((points - points.min(axis=0)) * (1.0 / voxel)).astype(np.int64)  # (N, 3), >= 0
+    span = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # (N,) voxel id
+    _, vid, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    out = np.stack([np.bincount(vid, weights=points[:, d]) for d in range(3)], axis=1)
+    return out / counts[:, None]
+
+
+def farthest_point_sampling_reference(points: np.ndarray, n: int, start: int = 0) -> np.ndarray:
+    """Indices ``(n,)`` of farthest point sampling, the slow obviously-correct version.
+
+    Starts at ``points[start]``; each next point is the one whose distance to the chosen set
+    (its nearest chosen point) is largest; ties go to the lowest index.
+    """
+    N = len(points)
+    chosen = [start]
+    dist = np.full(N, np.inf)
+    for _ in range(n - 1):
+        dist = np.minimum(dist, ((points - points[chosen[-1]]) ** 2).sum(axis=1))
+        chosen.append(int(np.argmax(dist)))
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def farthest_point_sampling(
+    points: np.ndarray, n: int, seed: int | None = 0, backend: str = "open3d"
+) -> np.ndarray:
+    """Indices ``(n,)`` of ``n`` points of ``points`` ``(N, 3)`` chosen by farthest point sampling.
+
+    The paper's sampling: start at a random point (``seed`` fixes it; ``None`` starts at
+    index 0), then repeatedly add the point farthest from those chosen. ``backend`` is
+    ``"open3d"`` (fast, C++) or ``"numpy"`` (the reference). Asking for more points than
+    there are is an error: sampling cannot invent points (pad or resample explicitly).
+    The numpy backend returns indices in the order they were picked, Open3D in index order;
+    the chosen set is the same.
+    """
+    N = len(points)
+    if n > N:
+        raise BagregError(
+            f"farthest point sampling: {n} points asked from a cloud of {N}; "
+            "use a smaller --num-points or a denser cloud"
+        )
+    if n <= 0:
+        raise BagregError(f"farthest point sampling: n must be positive, got {n}")
+    start = 0 if seed is None else int(np.random.default_rng(seed).integers(N))
+    if backend == "numpy" or n == N:
+        return farthest_point_sampling_reference(points, n, start)
+    if backend != "open3d":
+        raise BagregError(f"unknown FPS backend {backend!r}; use open3d or numpy")
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    sub = np.asarray(pc.farthest_point_down_sample(n, start).points)
+    # Open3D returns points, not indices: map them back (exact copies, so distance 0).
+    from scipy.spatial import cKDTree
+
+    _, idx = cKDTree(points).query(sub)
+    return idx.astype(np.int64)
