@@ -94,7 +94,7 @@ def register_cmd(
             continue
         if field not in getattr(METHODS[method], "__dataclass_fields__", {}):
             raise BagregError(f"{flag} does not apply to method {method} (it is not learned)")
-        options[field] = value
+        options[field] = str(value) if isinstance(value, Path) else value
     src = read_point_cloud(source)
     tmpl = read_point_cloud(template)
     result = get_method(method, **options).register(src.points, tmpl.points)
@@ -197,6 +197,44 @@ def preprocess_cmd(
     for w in seg.warnings:
         typer.echo(f"  warning: {w}", err=True)
     typer.echo(f"  wrote       {out}/ (stage PLYs, summary.json, segmentation.png)")
+
+
+class Device(StrEnum):
+    cpu = "cpu"
+    cuda = "cuda"
+
+
+@app.command("train")
+def train_cmd(
+    config: Annotated[Path, typer.Option(help="Training config (YAML, see configs/).")],
+    resume: Annotated[Path | None, typer.Option(help="Checkpoint to continue from.")] = None,
+    device: Annotated[Device, typer.Option(help="cpu, or cuda for a GPU.")] = Device.cpu,
+    max_minutes: Annotated[
+        float | None, typer.Option(help="Stop (after a checkpoint) after this many minutes.")
+    ] = None,
+    data_root: Annotated[Path | None, typer.Option(help="Data root (else BAGREG_DATA).")] = None,
+) -> None:
+    """Train DCDNet-Att (several processes: torchrun --nproc_per_node N -m bagreg.cli train ...)."""
+    import os
+    from dataclasses import replace
+
+    from bagreg.config import load_yaml
+    from bagreg.train.config import TrainConfig
+    from bagreg.train.loop import train
+
+    cfg = load_yaml(TrainConfig, config)
+    if max_minutes is not None:
+        cfg = replace(cfg, max_minutes=max_minutes)
+    if resume is not None and not resume.is_file():
+        raise BagregError(f"--resume {resume}: no such checkpoint")
+    os.environ["BAGREG_DEVICE"] = device.value
+    run = train(
+        cfg,
+        resume=resume,
+        device=device.value,
+        data_root=None if data_root is None else str(data_root),
+    )
+    typer.echo(f"run folder: {run}")
 
 
 def main() -> None:

@@ -14,10 +14,12 @@ from bagreg.methods.base import (
     check_cloud,
 )
 from bagreg.methods.classical import ICP, ICPPointToPlane
+from bagreg.methods.learned import DCDNet
 
 METHODS: dict[str, type[RegistrationMethod]] = {
     ICP.name: ICP,
     ICPPointToPlane.name: ICPPointToPlane,
+    DCDNet.name: DCDNet,
 }
 
 
@@ -47,6 +49,7 @@ __all__ = [
     "ICP",
     "METHODS",
     "Alignment",
+    "DCDNet",
     "ICPPointToPlane",
     "MethodInfo",
     "RegistrationMethod",

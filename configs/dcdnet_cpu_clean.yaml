@@ -1,0 +1,23 @@
+# DCDNet-Att, cpu preset, ModelNet40 paper split (7500/1000/1000), clean protocol, sized for
+# two CPU cores: about 9 pairs/s, so one epoch of 7500 pairs takes about 14 minutes.
+# bagreg train --config configs/dcdnet_cpu_clean.yaml [--resume runs/dcdnet_cpu_clean/checkpoint.pt]
+name: dcdnet_cpu_clean
+preset: cpu
+loss:
+  # On the clean protocol the truly placed source is the template itself (same points), so
+  # feature fitting is identically zero; it is switched off to save its encoder pass.
+  feature_weight: 0.0
+data:
+  split: paper
+  protocol: clean
+  val_limit: 300
+optim:
+  lr: 0.001
+  batch_size: 16
+  epochs: 8
+  lr_step_epochs: 4
+  lr_gamma: 0.3
+train_iterations: 2
+eval_iterations: 6
+threads: 2
+checkpoint_minutes: 5

@@ -1,0 +1,43 @@
+"""Evaluating a DCDNet-Att model on deterministic pairs, after every iteration at once."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from bagreg.data.protocols import PairProtocol, test_pair
+from bagreg.eval.metrics import MetricSummary, pair_metrics, summarize
+from bagreg.models.dcdnet import DCDNetAtt
+
+
+@torch.no_grad()
+def evaluate_iterations(
+    model: DCDNetAtt,
+    shapes: np.ndarray,
+    protocol: PairProtocol,
+    seed: int,
+    iterations: int,
+    limit: int | None = None,
+    batch_size: int = 32,
+    bf16: bool = True,
+) -> list[MetricSummary]:
+    """Metric summaries after iteration 1, 2, ..., ``iterations`` on pairs ``0..limit-1`` of
+    ``(shapes, protocol, seed)`` (one forward pass gives every iteration's pose)."""
+    was_training = model.training
+    model.eval()
+    n = len(shapes) if limit is None else min(limit, len(shapes))
+    per_iter: list[list] = [[] for _ in range(iterations)]
+    device = next(model.parameters()).device
+    for start in range(0, n, batch_size):
+        pairs = [
+            test_pair(shapes, protocol, i, seed) for i in range(start, min(n, start + batch_size))
+        ]
+        src = torch.from_numpy(np.stack([p.source for p in pairs])).to(device)
+        tmpl = torch.from_numpy(np.stack([p.template for p in pairs])).to(device)
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+            out = model(src, tmpl, iterations=iterations)
+        for it, T in enumerate(out.transforms):
+            Tn = T.double().cpu().numpy()
+            per_iter[it] += [pair_metrics(Tn[j], p.T_template_source) for j, p in enumerate(pairs)]
+    model.train(was_training)
+    return [summarize(r) for r in per_iter]

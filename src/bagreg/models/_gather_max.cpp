@@ -1,0 +1,82 @@
+// Fused neighbour gather + max-pool for EdgeConv on CPU, and its scatter backward.
+//
+// forward:  val[i, c] = max_j feats[offs[i, j], c], arg[i, c] = the first j attaining it.
+// backward: grad_feats[offs[i, arg[i, c]], c] += grad[i, c].
+// The (rows, k, C) gathered tensor is never built; each output row reads its k neighbour rows.
+#include <ATen/OpMathType.h>
+#include <torch/extension.h>
+
+#include <vector>
+
+std::vector<torch::Tensor> gather_max_forward(torch::Tensor feats, torch::Tensor offs) {
+  TORCH_CHECK(feats.dim() == 2 && offs.dim() == 2, "feats (R, C) and offs (M, k) expected");
+  TORCH_CHECK(offs.size(1) <= 255, "at most 255 neighbours");
+  feats = feats.contiguous();
+  offs = offs.contiguous().to(torch::kLong);
+  const int64_t M = offs.size(0), k = offs.size(1), C = feats.size(1);
+  auto val = torch::empty({M, C}, feats.options());
+  auto arg = torch::empty({M, C}, feats.options().dtype(torch::kUInt8));
+  AT_DISPATCH_FLOATING_TYPES_AND2(at::kBFloat16, at::kHalf, feats.scalar_type(), "gather_max", [&] {
+    const scalar_t* f = feats.data_ptr<scalar_t>();
+    const int64_t* o = offs.data_ptr<int64_t>();
+    scalar_t* v = val.data_ptr<scalar_t>();
+    uint8_t* a = arg.data_ptr<uint8_t>();
+    at::parallel_for(0, M, 256, [&](int64_t begin, int64_t end) {
+      // Same-width float arrays let the compiler turn the compare-and-keep into vector blends.
+      using acc_t = at::opmath_type<scalar_t>;  // float for float/bf16/half, double for double
+      std::vector<acc_t> best(C), which(C);
+      for (int64_t i = begin; i < end; ++i) {
+        const scalar_t* row = f + o[i * k] * C;
+        for (int64_t c = 0; c < C; ++c) {
+          best[c] = static_cast<acc_t>(row[c]);
+          which[c] = 0;
+        }
+        for (int64_t j = 1; j < k; ++j) {
+          row = f + o[i * k + j] * C;
+          const acc_t jf = static_cast<acc_t>(j);
+          acc_t* __restrict bp = best.data();
+          acc_t* __restrict wp = which.data();
+          for (int64_t c = 0; c < C; ++c) {
+            const acc_t x = static_cast<acc_t>(row[c]);
+            const bool gt = x > bp[c];
+            bp[c] = gt ? x : bp[c];
+            wp[c] = gt ? jf : wp[c];
+          }
+        }
+        scalar_t* vi = v + i * C;
+        uint8_t* ai = a + i * C;
+        for (int64_t c = 0; c < C; ++c) {
+          vi[c] = static_cast<scalar_t>(best[c]);
+          ai[c] = static_cast<uint8_t>(which[c]);
+        }
+      }
+    });
+  });
+  return {val, arg};
+}
+
+torch::Tensor gather_max_backward(torch::Tensor grad, torch::Tensor offs, torch::Tensor arg,
+                                  int64_t rows) {
+  grad = grad.contiguous().to(torch::kFloat);
+  offs = offs.contiguous().to(torch::kLong);
+  arg = arg.contiguous();
+  const int64_t M = offs.size(0), k = offs.size(1), C = grad.size(1);
+  auto out = torch::zeros({rows, C}, grad.options());
+  const float* g = grad.data_ptr<float>();
+  const int64_t* o = offs.data_ptr<int64_t>();
+  const uint8_t* a = arg.data_ptr<uint8_t>();
+  float* r = out.data_ptr<float>();
+  // Serial: rows are written by many neighbours, and on two cores the scatter is cheap.
+  for (int64_t i = 0; i < M; ++i) {
+    const float* gi = g + i * C;
+    const uint8_t* ai = a + i * C;
+    const int64_t* oi = o + i * k;
+    for (int64_t c = 0; c < C; ++c) r[oi[ai[c]] * C + c] += gi[c];
+  }
+  return out;
+}
+
+PYBIND11_MODULE(TORCH_EXTENSION_NAME, m) {
+  m.def("forward", &gather_max_forward, "gather + max over neighbours");
+  m.def("backward", &gather_max_backward, "scatter of the max-pool gradient");
+}

@@ -1,0 +1,136 @@
+"""Checkpoints (resumable training state) and exported weights (small, safe to load)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from bagreg.errors import BagregError
+from bagreg.models.dcdnet import DCDNetAtt, DCDNetConfig
+
+WEIGHTS_FORMAT = "bagreg-weights-1"
+
+
+def git_revision() -> str:
+    """The checkout's commit (with ``-dirty`` when it has changes), or ``unknown``."""
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=here,
+            text=True,
+            capture_output=True,
+            timeout=5,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here,
+            text=True,
+            capture_output=True,
+            timeout=5,
+        ).stdout.strip()
+        return (rev + ("-dirty" if dirty else "")) if rev else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def environment() -> dict[str, str]:
+    import numpy
+
+    return {
+        "torch": str(torch.__version__),
+        "numpy": numpy.__version__,
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "git": git_revision(),
+    }
+
+
+def atomic_save(obj: Any, path: Path) -> None:
+    """``torch.save`` to a temporary file then rename, so a crash never leaves half a file."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def safe_load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(weights_only=True)``: tensors and plain data only, never arbitrary code.
+    (``TorchVersion``, a ``str`` subclass that early checkpoints of this project carry, is
+    allowed.)"""
+    with torch.serialization.safe_globals([torch.torch_version.TorchVersion]):
+        return torch.load(path, map_location=map_location, weights_only=True)
+
+
+def export_weights(model: DCDNetAtt, path: Path, meta: dict[str, Any]) -> None:
+    """Writes the weights with the model config and provenance; loadable with
+    ``torch.load(weights_only=True)`` (tensors, strings, numbers, lists and dicts only)."""
+    sd = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    cfg = {
+        k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(model.cfg).items()
+    }
+    atomic_save(
+        {
+            "format": WEIGHTS_FORMAT,
+            "model": "dcdnet",
+            "model_config": cfg,
+            "state_dict": sd,
+            "meta": meta,
+        },
+        path,
+    )
+
+
+def load_weights(path: str | os.PathLike, expect: DCDNetConfig | None = None) -> DCDNetAtt:
+    """Builds the model a weights file describes and loads it; clear errors for files that
+    are missing, truncated, foreign, or of another architecture than ``expect``."""
+    path = Path(path)
+    if not path.is_file():
+        raise BagregError(f"{path}: no such weights file")
+    try:
+        blob = safe_load(path)
+    except Exception as e:  # truncated zip, pickle with code, not a torch file at all
+        raise BagregError(
+            f"{path}: not a readable bagreg weights file ({type(e).__name__}: "
+            f"{str(e).splitlines()[0][:200]})"
+        ) from None
+    if isinstance(blob, dict) and "model" in blob and "optimizer" in blob:
+        blob = {
+            "format": WEIGHTS_FORMAT,
+            "model": "dcdnet",
+            "model_config": blob["model_config"],
+            "state_dict": blob["model"],
+        }  # a training checkpoint is accepted too
+    if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
+        raise BagregError(f"{path}: not a bagreg weights file (no '{WEIGHTS_FORMAT}' header)")
+    if blob.get("model") != "dcdnet":
+        raise BagregError(f"{path}: weights of {blob.get('model')!r}, not of dcdnet")
+    try:
+        cfg = DCDNetConfig(
+            **{k: tuple(v) if isinstance(v, list) else v for k, v in blob["model_config"].items()}
+        )
+    except TypeError as e:
+        raise BagregError(f"{path}: its model config does not match this bagreg ({e})") from None
+    if expect is not None and cfg != expect:
+        diff = [
+            f.name
+            for f in dataclasses.fields(cfg)
+            if getattr(cfg, f.name) != getattr(expect, f.name)
+        ]
+        raise BagregError(
+            f"{path}: weights are for another architecture (differs in {', '.join(diff)})"
+        )
+    model = DCDNetAtt(cfg)
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as e:
+        raise BagregError(
+            f"{path}: weights do not fit the model ({str(e).splitlines()[0]})"
+        ) from None
+    model.eval()
+    return model

@@ -1,0 +1,92 @@
+"""The training configuration: defaults in code, YAML files in configs/ override them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from bagreg.errors import ConfigError
+from bagreg.models.dcdnet import DCDNetConfig
+from bagreg.models.losses import LossConfig
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    #: ModelNet40 split of PROTOCOL.md: paper, official or unseen
+    split: str = "paper"
+    #: pair protocol of PROTOCOL.md (clean, noise, partial, crop, resampled, ...)
+    protocol: str = "clean"
+    #: overrides of the protocol's fields, for example {noise_std: 0.02}
+    protocol_overrides: dict[str, Any] = field(default_factory=dict)
+    #: validation pairs per evaluation (the first ones of the validation split)
+    val_limit: int = 1000
+    #: seed of the validation pairs (the test seed of PROTOCOL.md is separate)
+    val_seed: int = 4321
+
+
+@dataclass(frozen=True)
+class OptimConfig:
+    #: Adam learning rate
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    #: pairs per optimiser step, summed over all processes
+    batch_size: int = 64
+    epochs: int = 300
+    #: multiply the learning rate by lr_gamma every lr_step_epochs epochs (the paper: 0.1 / 50)
+    lr_step_epochs: int = 50
+    lr_gamma: float = 0.1
+    #: clip the gradient norm (0 disables)
+    grad_clip: float = 1.0
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run needs; written into the run folder and every checkpoint."""
+
+    #: a name for the run; the run folder is out_root/name
+    name: str = "dcdnet"
+    out_root: str = "runs"
+    #: the architecture preset (paper or cpu) and field overrides on top of it
+    preset: str = "cpu"
+    model: dict[str, Any] = field(default_factory=dict)
+    loss: LossConfig = field(default_factory=LossConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    #: network iterations with gradients in training, and at validation/test
+    train_iterations: int = 2
+    eval_iterations: int = 6
+    seed: int = 1234
+    #: bf16 autocast on CPU (AMX); fp32 when false
+    bf16: bool = True
+    #: torch threads per process (0: leave torch's default)
+    threads: int = 0
+    #: write a checkpoint at least this often (minutes)
+    checkpoint_minutes: float = 5.0
+    #: stop after this many optimiser steps or minutes (0: no limit), checkpointing first
+    max_steps: int = 0
+    max_minutes: float = 0.0
+    #: log a training row every this many steps
+    log_every: int = 10
+
+    def __post_init__(self) -> None:
+        if self.train_iterations < 1 or self.eval_iterations < 1:
+            raise ConfigError(
+                "train_iterations and eval_iterations must be >= 1 (zero "
+                "iterations would not move the source)"
+            )
+        if self.optim.batch_size < 1 or self.optim.epochs < 1:
+            raise ConfigError("optim.batch_size and optim.epochs must be >= 1")
+        self.model_config()  # validates the overrides
+
+    def model_config(self) -> DCDNetConfig:
+        """The resolved architecture: the preset with ``model`` overrides applied."""
+        base = DCDNetConfig.preset(self.preset)
+        valid = {f.name for f in fields(DCDNetConfig)}
+        unknown = set(self.model) - valid
+        if unknown:
+            raise ConfigError(
+                f"model: unknown key(s) {', '.join(sorted(unknown))}; valid: "
+                f"{', '.join(sorted(valid))}"
+            )
+        over = {k: tuple(v) if isinstance(v, list) else v for k, v in self.model.items()}
+        return replace(base, **over)

@@ -1,0 +1,279 @@
+"""``bagreg train``: the training loop, readable top to bottom.
+
+One process, or several under ``torchrun`` (DistributedDataParallel: gloo on CPU, nccl on
+GPU). Every global batch is the same whatever the number of processes: batch ``b`` of epoch
+``e`` is a fixed slice of a permutation drawn from ``(seed, e)``, each rank takes its share,
+and DDP averages the gradients. Pairs are made on the fly from ``(seed, epoch, index)``, so
+a resumed run sees exactly the batches it would have seen.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from bagreg.config import to_dict
+from bagreg.data.modelnet import split_shapes
+from bagreg.data.pairs import PairDataset
+from bagreg.data.protocols import get_protocol
+from bagreg.errors import BagregError
+from bagreg.eval.network import evaluate_iterations
+from bagreg.models.dcdnet import DCDNetAtt, count_parameters
+from bagreg.models.losses import aligned_source, dcdnet_loss
+from bagreg.train.checkpoint import atomic_save, environment, export_weights, safe_load
+from bagreg.train.config import TrainConfig
+
+TRAIN_FIELDS = (
+    "step",
+    "epoch",
+    "batch",
+    "loss",
+    "pose",
+    "point",
+    "feature",
+    "lr",
+    "pairs_per_s",
+    "elapsed_s",
+)
+VAL_FIELDS = (
+    "epoch",
+    "step",
+    "elapsed_s",
+    "err_r",
+    "err_t",
+    "mae_r",
+    "rmse_r",
+    "mae_t",
+    "rmse_t",
+    "recall_r1_t001",
+    "recall_r5_t005",
+    "err_r_iter1",
+    "best",
+)
+
+
+def _dist() -> tuple[int, int]:
+    """(rank, world size), initialising the process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not torch.distributed.is_initialized():
+        backend = (
+            "nccl"
+            if torch.cuda.is_available() and os.environ.get("BAGREG_DEVICE") == "cuda"
+            else "gloo"
+        )
+        torch.distributed.init_process_group(backend)
+    return int(os.environ.get("RANK", "0")), world
+
+
+def _append_csv(path: Path, fields: tuple[str, ...], row: dict[str, Any]) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        if new:
+            w.writeheader()
+        w.writerow({k: row.get(k, "") for k in fields})
+
+
+def train(
+    cfg: TrainConfig,
+    resume: str | os.PathLike | None = None,
+    device: str = "cpu",
+    data_root: str | None = None,
+    quiet: bool = False,
+) -> Path:
+    """Trains DCDNet-Att as ``cfg`` says; returns the run folder (checkpoint, logs, weights)."""
+    rank, world = _dist()
+    if cfg.optim.batch_size % world:
+        raise BagregError(
+            f"batch_size {cfg.optim.batch_size} does not split over {world} "
+            "processes; choose a multiple"
+        )
+    if device == "cuda" and not torch.cuda.is_available():
+        raise BagregError("--device cuda: no CUDA device is available here")
+    dev = torch.device(
+        device if device != "cuda" else f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+    )
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    run = Path(cfg.out_root) / cfg.name
+    ckpt_path = run / "checkpoint.pt"
+    if resume is None and ckpt_path.exists():
+        raise BagregError(
+            f"{run} already holds a run; pass --resume {ckpt_path} to continue "
+            "it, or choose another name"
+        )
+    if rank == 0:
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
+
+    # Data: shapes of the split, pairs of the protocol made on the fly.
+    protocol = get_protocol(cfg.data.protocol, **cfg.data.protocol_overrides)
+    train_shapes, train_labels = split_shapes(cfg.data.split, "train", data_root)
+    val_shapes, _ = split_shapes(cfg.data.split, "val", data_root)
+    dataset = PairDataset(train_shapes, protocol, cfg.seed, train_labels)
+    per_rank = cfg.optim.batch_size // world
+    batches_per_epoch = len(dataset) // cfg.optim.batch_size  # the last partial batch is dropped
+
+    # Model and optimiser.
+    torch.manual_seed(cfg.seed)  # same initial weights on every rank
+    model = DCDNetAtt(cfg.model_config()).to(dev)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    sched = torch.optim.lr_scheduler.StepLR(opt, cfg.optim.lr_step_epochs, cfg.optim.lr_gamma)
+    epoch, batch_start, step, best, elapsed0 = 0, 0, 0, float("inf"), 0.0
+    if resume is not None:
+        blob = safe_load(resume, dev)
+        if blob.get("model_config") != to_dict(model.cfg):
+            raise BagregError(
+                f"{resume}: the checkpoint is of another architecture than the config describes"
+            )
+        model.load_state_dict(blob["model"])
+        opt.load_state_dict(blob["optimizer"])
+        sched.load_state_dict(blob["scheduler"])
+        epoch, batch_start, step = blob["epoch"], blob["batch"], blob["step"]
+        best, elapsed0 = blob["best"], blob["elapsed_s"]
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    if rank == 0 and not quiet:
+        print(
+            f"bagreg train: {cfg.name}: {count_parameters(model):,} parameters, "
+            f"{len(dataset)} training shapes, {batches_per_epoch} batches of "
+            f"{cfg.optim.batch_size} per epoch, {world} process(es), device {dev}"
+        )
+
+    def save_checkpoint(epoch_: int, batch_: int) -> None:
+        if rank:
+            return
+        atomic_save(
+            {
+                "model": model.state_dict(),
+                "optimizer": opt.state_dict(),
+                "scheduler": sched.state_dict(),
+                "epoch": epoch_,
+                "batch": batch_,
+                "step": step,
+                "best": best,
+                "elapsed_s": elapsed0 + time.time() - t_start,
+                "config": to_dict(cfg),
+                "model_config": to_dict(model.cfg),
+                "env": environment(),
+            },
+            ckpt_path,
+        )
+
+    t_start = last_ckpt = time.time()
+    t_log, pairs_since = time.time(), 0
+    stop = False
+    while epoch < cfg.optim.epochs and not stop:
+        dataset.set_epoch(epoch)
+        perm = np.random.default_rng([cfg.seed, epoch]).permutation(len(dataset))
+        model.train()
+        for b in range(batch_start, batches_per_epoch):
+            ids = perm[b * cfg.optim.batch_size + rank * per_rank :][:per_rank]
+            batch = torch.utils.data.default_collate([dataset[int(i)] for i in ids])
+            src, tmpl, T_gt = (
+                batch.source.to(dev),
+                batch.template.to(dev),
+                batch.T_template_source.to(dev),
+            )
+            aligned = aligned_source(src, T_gt) if cfg.loss.feature_weight > 0 else None
+            with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.bf16):
+                out = net(src, tmpl, iterations=cfg.train_iterations, aligned_source=aligned)
+                terms = dcdnet_loss(out, src, tmpl, T_gt, cfg.loss)
+            opt.zero_grad(set_to_none=True)
+            terms.total.backward()
+            if cfg.optim.grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
+            opt.step()
+            step += 1
+            pairs_since += cfg.optim.batch_size
+            if rank == 0 and step % cfg.log_every == 0:
+                now = time.time()
+                rate = pairs_since / (now - t_log)
+                t_log, pairs_since = now, 0
+                row = {
+                    "step": step,
+                    "epoch": epoch,
+                    "batch": b + 1,
+                    "loss": f"{terms.total.item():.5f}",
+                    "pose": f"{terms.pose.item():.5f}",
+                    "point": f"{terms.point.item():.5f}",
+                    "feature": f"{terms.feature.item():.5f}",
+                    "lr": f"{sched.get_last_lr()[0]:.3g}",
+                    "pairs_per_s": f"{rate:.2f}",
+                    "elapsed_s": f"{elapsed0 + now - t_start:.0f}",
+                }
+                _append_csv(run / "train_log.csv", TRAIN_FIELDS, row)
+                if not quiet:
+                    print(
+                        f"epoch {epoch} batch {b + 1}/{batches_per_epoch} step {step}: loss "
+                        f"{row['loss']} (pose {row['pose']}, point {row['point']}, feature "
+                        f"{row['feature']}), {rate:.1f} pairs/s",
+                        flush=True,
+                    )
+            minutes = (time.time() - t_start) / 60
+            if (cfg.max_steps and step >= cfg.max_steps) or (
+                cfg.max_minutes and minutes >= cfg.max_minutes
+            ):
+                save_checkpoint(epoch, b + 1)
+                stop = True
+                break
+            if time.time() - last_ckpt > cfg.checkpoint_minutes * 60:
+                save_checkpoint(epoch, b + 1)
+                last_ckpt = time.time()
+        if stop:
+            break
+        # End of epoch: validation on fixed pairs, best weights by rotation error.
+        batch_start = 0
+        epoch += 1
+        sched.step()
+        if rank == 0:
+            summ = evaluate_iterations(
+                model,
+                val_shapes,
+                protocol,
+                cfg.data.val_seed,
+                cfg.eval_iterations,
+                cfg.data.val_limit,
+                bf16=cfg.bf16,
+            )
+            final = summ[-1]
+            is_best = final.err_r < best
+            if is_best:
+                best = final.err_r
+                export_weights(
+                    model,
+                    run / "best.pt",
+                    {
+                        "epoch": epoch,
+                        "step": step,
+                        "val": final.as_dict(),
+                        "config": to_dict(cfg),
+                        "env": environment(),
+                    },
+                )
+            row = {
+                "epoch": epoch,
+                "step": step,
+                "elapsed_s": f"{elapsed0 + time.time() - t_start:.0f}",
+                **{k: f"{getattr(final, k):.5f}" for k in VAL_FIELDS[3:11]},
+                "err_r_iter1": f"{summ[0].err_r:.4f}",
+                "best": int(is_best),
+            }
+            _append_csv(run / "val_log.csv", VAL_FIELDS, row)
+            if not quiet:
+                print(
+                    f"validation after epoch {epoch}: Error(R) {final.err_r:.3f} deg, Error(t) "
+                    f"{final.err_t:.4f}, MAE(R) {final.mae_r:.3f}{' (best)' if is_best else ''}",
+                    flush=True,
+                )
+        save_checkpoint(epoch, 0)
+        last_ckpt = time.time()
+    if world > 1:
+        torch.distributed.barrier()
+    return run

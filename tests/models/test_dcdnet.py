@@ -1,0 +1,151 @@
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from bagreg.errors import ConfigError
+from bagreg.geometry import euler_to_matrix
+from bagreg.models.dcdnet import DCDNetAtt, DCDNetConfig, count_parameters
+from bagreg.models.losses import LossConfig, aligned_source, dcdnet_loss
+
+TINY = DCDNetConfig(
+    num_points=64,
+    k=8,
+    edge_channels=16,
+    emb_channels=32,
+    bottleneck_channels=64,
+    qk_channels=8,
+    attention_keys=16,
+    head_channels=(32,),
+    dynamic_layers=(3,),
+)
+
+
+def _pair(B=2, N=64, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    y = torch.randn(B, N, 3, generator=g) * torch.tensor([1.0, 0.6, 0.3])
+    R = torch.from_numpy(euler_to_matrix(np.array([[20.0, 10.0, 5.0]] * B))).float()
+    t = torch.tensor([0.1, -0.05, 0.2])
+    x = (y - t) @ R  # source: template moved by the inverse of (R, t)
+    T = torch.eye(4).repeat(B, 1, 1)
+    T[:, :3, :3], T[:, :3, 3] = R, t
+    return x, y, T
+
+
+@pytest.mark.parametrize("preset,n", [("cpu", 1024), ("paper", 256)])
+def test_presets_shapes(preset, n):
+    cfg = replace(DCDNetConfig.preset(preset), num_points=n)
+    model = DCDNetAtt(cfg).eval()
+    x, y, _ = _pair(1, n)
+    with torch.no_grad():
+        out = model(x, y, iterations=2)
+    assert len(out.transforms) == 2 and out.transforms[0].shape == (1, 4, 4)
+    R = out.transforms[-1][0, :3, :3]
+    torch.testing.assert_close(R @ R.T, torch.eye(3), atol=1e-5, rtol=0)
+    assert count_parameters(model) > 0
+
+
+def test_initial_pose_is_the_centroid_translation():
+    model = DCDNetAtt(TINY).eval()
+    x, y, _ = _pair()
+    with torch.no_grad():
+        T = model(x, y, iterations=1).transforms[0]
+    # identity-initialised heads: the rotation starts near the identity
+    assert (T[:, :3, :3] - torch.eye(3)).abs().max() < 0.1
+
+
+def test_permutation_invariance():
+    torch.manual_seed(0)
+    model = DCDNetAtt(TINY).eval()
+    x, y, _ = _pair(1)
+    px, py = torch.randperm(64), torch.randperm(64)
+    with torch.no_grad():
+        a = model(x, y, iterations=3).transforms[-1]
+        b = model(x[:, px], y[:, py], iterations=3).transforms[-1]
+    torch.testing.assert_close(a, b, atol=1e-4, rtol=0)
+
+
+def test_golden_output():
+    # A fixed-seed network on a fixed pair: guards against unnoticed changes of the model.
+    torch.manual_seed(1234)
+    model = DCDNetAtt(TINY).eval()
+    for p in model.parameters():  # make every module matter, including the attention scales
+        p.data.add_(0.05 * torch.randn_like(p))
+    x, y, _ = _pair(1, seed=3)
+    with torch.no_grad():
+        T = model(x, y, iterations=2).transforms[-1][0]
+    golden = torch.tensor(GOLDEN)
+    torch.testing.assert_close(T, golden, atol=2e-4, rtol=0)
+
+
+GOLDEN = [
+    [0.1836, 0.9794, 0.08406, 0.43611],
+    [-0.96309, 0.19635, -0.18412, 0.05135],
+    [-0.19683, -0.04715, 0.9793, 0.47842],
+    [0.0, 0.0, 0.0, 1.0],
+]
+
+
+def test_overfits_a_small_batch_to_under_one_degree():
+    torch.manual_seed(0)
+    cfg = replace(TINY, dynamic_layers=())
+    model = DCDNetAtt(cfg)
+    x, y, T = _pair(2, seed=5)
+    opt = torch.optim.Adam(model.parameters(), 3e-3)
+    loss_cfg = LossConfig(feature_weight=0.1)
+    for _ in range(400):
+        out = model(x, y, iterations=2, aligned_source=aligned_source(x, T))
+        terms = dcdnet_loss(out, x, y, T, loss_cfg)
+        opt.zero_grad()
+        terms.total.backward()
+        opt.step()
+    model.eval()
+    with torch.no_grad():
+        R = model(x, y, iterations=2).transforms[-1][:, :3, :3]  # as trained
+    cos = ((R.transpose(1, 2) @ T[:, :3, :3]).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
+    err = torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
+    assert err.max() < 1.0, err
+
+
+@pytest.mark.parametrize("att", ["none", "S", "C", "S+C", "C+S"])
+def test_attention_switches(att):
+    model = DCDNetAtt(replace(TINY, attention=att))
+    names = [type(m).__name__ for m in model.rotation.attention]
+    expect = {
+        "none": [],
+        "S": ["SpatialAttention"],
+        "C": ["ChannelAttention"],
+        "S+C": ["SpatialAttention", "ChannelAttention"],
+        "C+S": ["ChannelAttention", "SpatialAttention"],
+    }[att]
+    assert names == expect
+
+
+def test_branches_share_no_parameters():
+    model = DCDNetAtt(TINY)
+    rot = {id(p) for p in model.rotation.parameters()}
+    assert not rot & {id(p) for p in model.translation.parameters()}
+
+
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        ({"k": 100}, "k=100"),
+        ({"attention": "X"}, "attention"),
+        ({"dynamic_layers": (7,)}, "dynamic_layers"),
+        ({"attention_keys": 5000}, "attention_keys"),
+    ],
+)
+def test_bad_configs(bad, match):
+    with pytest.raises(ConfigError, match=match):
+        replace(TINY, **bad)
+
+
+def test_bad_calls():
+    model = DCDNetAtt(TINY)
+    x, y, _ = _pair()
+    with pytest.raises(ValueError, match="iterations"):
+        model(x, y, iterations=0)
+    with pytest.raises(ValueError, match=r"\(B, N, 3\)"):
+        model(x[0], y, iterations=1)

@@ -1,0 +1,140 @@
+"""Training: checkpoint round trip, distributed equivalence, bad configs and weights."""
+
+import csv
+import os
+import socket
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from bagreg.config import from_dict
+from bagreg.errors import BagregError, ConfigError
+from bagreg.train.checkpoint import export_weights, load_weights, safe_load
+from bagreg.train.config import TrainConfig
+
+TINY_MODEL = {
+    "num_points": 64,
+    "k": 8,
+    "edge_channels": 16,
+    "emb_channels": 32,
+    "bottleneck_channels": 64,
+    "qk_channels": 8,
+    "attention_keys": 16,
+    "head_channels": [32],
+}
+
+
+def tiny_config(tmp_path: Path, name: str, **kw) -> TrainConfig:
+    base = {
+        "name": name,
+        "out_root": str(tmp_path),
+        "preset": "cpu",
+        "model": TINY_MODEL,
+        "data": {"protocol": "noise", "protocol_overrides": {"num_points": 64}, "val_limit": 8},
+        "optim": {"batch_size": 4, "epochs": 1, "lr": 1e-3},
+        "loss": {"feature_weight": 0.1},
+        "bf16": False,
+        "log_every": 1,
+        "threads": 1,
+    }
+    base.update(kw)
+    return from_dict(TrainConfig, base)
+
+
+def losses(run: Path) -> dict[int, str]:
+    with open(run / "train_log.csv") as f:
+        return {int(r["step"]): r["loss"] for r in csv.DictReader(f)}
+
+
+def test_checkpoint_resume_gives_identical_next_steps(tmp_path, modelnet_train):
+    from bagreg.train.loop import train
+
+    straight = train(tiny_config(tmp_path, "straight", max_steps=4), quiet=True)
+    first = train(tiny_config(tmp_path, "resumed", max_steps=2), quiet=True)
+    ckpt = first / "checkpoint.pt"
+    blob = safe_load(ckpt)
+    assert blob["step"] == 2 and blob["config"]["name"] == "resumed" and "git" in blob["env"]
+    train(tiny_config(tmp_path, "resumed", max_steps=4), resume=ckpt, quiet=True)
+    a, b = losses(straight), losses(first)
+    assert sorted(b) == [1, 2, 3, 4]
+    assert a == b  # steps 3 and 4 after the resume match the uninterrupted run exactly
+
+
+def test_refuses_to_overwrite_a_run(tmp_path, modelnet_train):
+    from bagreg.train.loop import train
+
+    train(tiny_config(tmp_path, "r", max_steps=1), quiet=True)
+    with pytest.raises(BagregError, match="--resume"):
+        train(tiny_config(tmp_path, "r", max_steps=1), quiet=True)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _ddp_worker(rank: int, world: int, port: int, out_root: str) -> None:
+    os.environ.update(
+        {
+            "WORLD_SIZE": str(world),
+            "RANK": str(rank),
+            "LOCAL_RANK": str(rank),
+            "MASTER_ADDR": "127.0.0.1",
+            "MASTER_PORT": str(port),
+        }
+    )
+    from bagreg.train.loop import train
+
+    train(tiny_config(Path(out_root), "ddp", max_steps=2), quiet=True)
+    torch.distributed.destroy_process_group()
+
+
+def test_two_processes_equal_one_with_the_same_global_batch(tmp_path, modelnet_train):
+    from bagreg.train.loop import train
+
+    single = train(tiny_config(tmp_path, "single", max_steps=2), quiet=True)
+    torch.multiprocessing.spawn(_ddp_worker, args=(2, _free_port(), str(tmp_path)), nprocs=2)
+    a = safe_load(single / "checkpoint.pt")["model"]
+    b = safe_load(tmp_path / "ddp" / "checkpoint.pt")["model"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], atol=2e-5, rtol=1e-4, msg=k)
+
+
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        ({"nope": 1}, "unknown key"),
+        ({"model": {"k": 5000}}, "k=5000"),
+        ({"model": {"widths": 3}}, "unknown key"),
+        ({"eval_iterations": 0}, "iterations"),
+        ({"loss": {"discount": 2.0}}, "discount"),
+    ],
+)
+def test_bad_training_configs(bad, match):
+    with pytest.raises(ConfigError, match=match):
+        from_dict(TrainConfig, bad)
+
+
+def test_weights_files_round_trip_and_mismatches(tmp_path):
+    from bagreg.models.dcdnet import DCDNetAtt
+
+    cfg = tiny_config(tmp_path, "w").model_config()
+    model = DCDNetAtt(cfg)
+    export_weights(model, tmp_path / "w.pt", {"note": "test"})
+    loaded = load_weights(tmp_path / "w.pt", expect=cfg)
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(loaded.state_dict()[k], v)
+    with pytest.raises(BagregError, match="another architecture"):
+        load_weights(tmp_path / "w.pt", expect=replace(cfg, k=4))
+    raw = (tmp_path / "w.pt").read_bytes()
+    (tmp_path / "cut.pt").write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(BagregError, match="not a readable"):
+        load_weights(tmp_path / "cut.pt")
+    torch.save({"hello": torch.zeros(1)}, tmp_path / "foreign.pt")
+    with pytest.raises(BagregError, match="not a bagreg weights file"):
+        load_weights(tmp_path / "foreign.pt")
+    with pytest.raises(BagregError, match="no such"):
+        load_weights(tmp_path / "missing.pt")
