@@ -13,12 +13,14 @@ from bagreg.methods.base import (
     alignment_quality,
     check_cloud,
 )
-from bagreg.methods.classical import ICP, ICPPointToPlane
+from bagreg.methods.classical import FGR, ICP, RANSAC, ICPPointToPlane
 from bagreg.methods.learned import DCDNet
 
 METHODS: dict[str, type[RegistrationMethod]] = {
     ICP.name: ICP,
     ICPPointToPlane.name: ICPPointToPlane,
+    FGR.name: FGR,
+    RANSAC.name: RANSAC,
     DCDNet.name: DCDNet,
 }
 

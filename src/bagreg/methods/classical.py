@@ -89,3 +89,109 @@ class ICPPointToPlane(ICP):
     point_to_plane: bool = True
     name: ClassVar[str] = "icp_plane"
     description: ClassVar[str] = "ICP point-to-plane (Open3D), coarse-to-fine, local"
+
+
+def fpfh_features(points: np.ndarray, voxel: float):  # -> (o3d PointCloud, o3d Feature)
+    """Voxel-downsampled cloud with normals and its FPFH descriptors (Open3D), with the
+    radii of Open3D's global registration example: normals at 2 voxels, FPFH at 5."""
+    import open3d as o3d
+
+    pc = _o3d_cloud(points).voxel_down_sample(voxel)
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(2.0 * voxel, 30))
+    feat = o3d.pipelines.registration.compute_fpfh_feature(
+        pc, o3d.geometry.KDTreeSearchParamHybrid(5.0 * voxel, 100)
+    )
+    return pc, feat
+
+
+@dataclass
+class FeatureMethod(RegistrationMethod):
+    """Shared settings of the FPFH-based global methods.
+
+    Attributes:
+        voxel_factor: voxel size as a fraction of the template's RMS radius (0.05 is 2.5 cm on
+            a 0.5 m bag and 0.03 on a unit ModelNet shape).
+    """
+
+    voxel_factor: float = 0.05
+    requires: ClassVar[tuple[str, ...]] = ("open3d",)
+
+    def _features(self, source: np.ndarray, template: np.ndarray):
+        voxel = self.voxel_factor * cloud_radius(template)
+        return voxel, fpfh_features(source, voxel), fpfh_features(template, voxel)
+
+
+@dataclass
+class FGR(FeatureMethod):
+    """Fast Global Registration (Zhou et al. 2016) on FPFH correspondences (Open3D).
+
+    Global (no initial guess needed) but needs distinctive local geometry: it degrades on
+    noisy, smooth or symmetric shapes, and on sparse clouds where FPFH is unstable.
+    """
+
+    name: ClassVar[str] = "fgr"
+    description: ClassVar[str] = "Fast Global Registration on FPFH (Open3D), global"
+
+    def _align(
+        self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
+    ) -> Alignment:
+        import open3d as o3d
+
+        voxel, (src, fs), (tmpl, ft) = self._features(source, template)
+        reg = o3d.pipelines.registration
+        res = reg.registration_fgr_based_on_feature_matching(
+            src,
+            tmpl,
+            fs,
+            ft,
+            reg.FastGlobalRegistrationOption(maximum_correspondence_distance=1.5 * voxel),
+        )
+        return Alignment(np.asarray(res.transformation), len(res.correspondence_set) >= 3, 64)
+
+
+@dataclass
+class RANSAC(FeatureMethod):
+    """RANSAC on FPFH correspondences with edge-length and distance checks (Open3D).
+
+    Global and robust to outliers, slower than FGR; seeded for repeatable results.
+
+    Attributes:
+        max_iterations: RANSAC hypotheses.
+        confidence: stop early at this confidence.
+        seed: Open3D's random seed.
+    """
+
+    max_iterations: int = 100_000
+    confidence: float = 0.999
+    seed: int = 0
+
+    name: ClassVar[str] = "ransac"
+    description: ClassVar[str] = "RANSAC on FPFH (Open3D), global"
+
+    def _align(
+        self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
+    ) -> Alignment:
+        import open3d as o3d
+
+        o3d.utility.random.seed(self.seed)
+        voxel, (src, fs), (tmpl, ft) = self._features(source, template)
+        reg = o3d.pipelines.registration
+        dist = 1.5 * voxel
+        res = reg.registration_ransac_based_on_feature_matching(
+            src,
+            tmpl,
+            fs,
+            ft,
+            True,
+            dist,
+            reg.TransformationEstimationPointToPoint(False),
+            3,
+            [
+                reg.CorrespondenceCheckerBasedOnEdgeLength(0.9),
+                reg.CorrespondenceCheckerBasedOnDistance(dist),
+            ],
+            reg.RANSACConvergenceCriteria(self.max_iterations, self.confidence),
+        )
+        return Alignment(
+            np.asarray(res.transformation), len(res.correspondence_set) >= 3, self.max_iterations
+        )

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -168,6 +169,19 @@ def train(
 
     t_start = last_ckpt = time.time()
     t_log, pairs_since = time.time(), 0
+    tb = _tensorboard(run) if rank == 0 else None
+    # A progress bar on a terminal; plain lines (every log_every steps) in a log file.
+    bar = None
+    if rank == 0 and not quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=batches_per_epoch,
+            initial=batch_start,
+            desc=f"epoch {epoch}",
+            unit="batch",
+            dynamic_ncols=True,
+        )
     stop = False
     while epoch < cfg.optim.epochs and not stop:
         dataset.set_epoch(epoch)
@@ -192,6 +206,8 @@ def train(
             opt.step()
             step += 1
             pairs_since += cfg.optim.batch_size
+            if bar is not None:
+                bar.update(1)
             if rank == 0 and step % cfg.log_every == 0:
                 now = time.time()
                 rate = pairs_since / (now - t_log)
@@ -209,7 +225,12 @@ def train(
                     "elapsed_s": f"{elapsed0 + now - t_start:.0f}",
                 }
                 _append_csv(run / "train_log.csv", TRAIN_FIELDS, row)
-                if not quiet:
+                if tb is not None:
+                    for k in ("loss", "pose", "point", "feature", "pairs_per_s"):
+                        tb.add_scalar(f"train/{k}", float(row[k]), step)
+                if bar is not None:
+                    bar.set_postfix(loss=row["loss"], pairs_s=f"{rate:.1f}")
+                elif not quiet:
                     print(
                         f"epoch {epoch} batch {b + 1}/{batches_per_epoch} step {step}: loss "
                         f"{row['loss']} (pose {row['pose']}, point {row['point']}, feature "
@@ -232,6 +253,9 @@ def train(
         batch_start = 0
         epoch += 1
         sched.step()
+        if bar is not None:
+            bar.reset()
+            bar.set_description(f"epoch {epoch}")
         if rank == 0:
             summ = evaluate_iterations(
                 model,
@@ -266,6 +290,9 @@ def train(
                 "best": int(is_best),
             }
             _append_csv(run / "val_log.csv", VAL_FIELDS, row)
+            if tb is not None:
+                for k in ("err_r", "err_t", "mae_r", "mae_t"):
+                    tb.add_scalar(f"val/{k}", getattr(final, k), step)
             if not quiet:
                 print(
                     f"validation after epoch {epoch}: Error(R) {final.err_r:.3f} deg, Error(t) "
@@ -274,6 +301,19 @@ def train(
                 )
         save_checkpoint(epoch, 0)
         last_ckpt = time.time()
+    if bar is not None:
+        bar.close()
+    if tb is not None:
+        tb.close()
     if world > 1:
         torch.distributed.barrier()
     return run
+
+
+def _tensorboard(run: Path):  # -> SummaryWriter | None
+    """A TensorBoard writer into the run folder when tensorboard is installed (optional)."""
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(run / "tensorboard"))

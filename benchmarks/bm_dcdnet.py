@@ -1,0 +1,172 @@
+"""DCDNet-Att speed on this machine, next to the machine's own matmul peak.
+
+    .venv/bin/python benchmarks/bm_dcdnet.py [--out benchmarks/results]
+
+For the ``cpu`` and ``paper`` presets at 1024 points: one-pair inference latency with 6
+iterations (bf16 autocast, and fp32), training throughput (pairs/s, 2 iterations with
+gradients, batch 16 for cpu and 4 for paper), peak resident memory of each measurement (each
+runs in its own process), and the achieved fraction of the bf16 and fp32 matmul peak
+measured in the same run (FLOPs counted by torch's FlopCounterMode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import torch
+
+
+def matmul_peak(dtype: torch.dtype, n: int = 2048, repeats: int = 10) -> float:
+    """GFLOP/s of an n x n matmul in ``dtype`` (median of ``repeats``)."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    a @ b
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        a @ b
+        times.append(time.perf_counter() - t)
+    return 2 * n**3 / statistics.median(times) / 1e9
+
+
+def count_flops(fn) -> float:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as fc:
+        fn()
+    return float(fc.get_total_flops())
+
+
+def one(preset: str, mode: str) -> dict:
+    """One measurement, in this process."""
+    from bagreg.models.dcdnet import DCDNetAtt, DCDNetConfig, count_parameters
+
+    torch.manual_seed(0)
+    model = DCDNetAtt(DCDNetConfig.preset(preset))
+    n = model.cfg.num_points
+    out: dict = {"preset": preset, "mode": mode, "parameters": count_parameters(model)}
+    if mode.startswith("infer"):
+        bf16 = mode == "infer_bf16"
+        model.eval()
+        x, y = torch.randn(1, n, 3), torch.randn(1, n, 3)
+
+        def run():
+            with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+                model(x, y, iterations=6)
+
+        run()
+        times = []
+        for _ in range(7):
+            t = time.perf_counter()
+            run()
+            times.append(time.perf_counter() - t)
+        out["latency_ms"] = statistics.median(times) * 1000
+        out["gflop"] = count_flops(run) / 1e9
+        out["gflop_per_s"] = out["gflop"] / (out["latency_ms"] / 1000)
+    else:
+        batch = 16 if preset == "cpu" else 4
+        model.train()
+        opt = torch.optim.Adam(model.parameters(), 1e-4)
+        x, y = torch.randn(batch, n, 3), torch.randn(batch, n, 3)
+
+        def step():
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                o = model(x, y, iterations=2)
+                loss = sum(T.square().mean() for T in o.transforms)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+
+        step()
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            step()
+            times.append(time.perf_counter() - t)
+        dt = statistics.median(times)
+        out["batch"] = batch
+        out["pairs_per_s"] = batch / dt
+        out["gflop"] = count_flops(step) / 1e9
+        out["gflop_per_s"] = out["gflop"] / dt
+    out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    ap.add_argument("--one", nargs=2, metavar=("PRESET", "MODE"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.one:
+        print(json.dumps(one(*args.one)))
+        return
+    peak = {
+        "fp32_gflop_per_s": matmul_peak(torch.float32),
+        "bf16_gflop_per_s": matmul_peak(torch.bfloat16),
+    }
+    rows = []
+    for preset in ("cpu", "paper"):
+        for mode in ("infer_bf16", "infer_fp32", "train_bf16"):
+            r = subprocess.run(
+                [sys.executable, __file__, "--one", preset, mode],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            row = json.loads(r.stdout.strip().splitlines()[-1])
+            ref = peak["bf16_gflop_per_s"] if "bf16" in mode else peak["fp32_gflop_per_s"]
+            row["fraction_of_matmul_peak"] = row["gflop_per_s"] / ref
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    meta = {
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "cpus": os.cpu_count(),
+        "threads": torch.get_num_threads(),
+        "torch": str(torch.__version__),
+        "machine": platform.machine(),
+        "points": 1024,
+        "iterations_infer": 6,
+        "iterations_train": 2,
+        **peak,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bm_dcdnet.json").write_text(
+        json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n"
+    )
+    lines = [
+        "# DCDNet-Att speed (1024 points)",
+        "",
+        f"{meta['date']}, {meta['cpus']} CPUs, {meta['threads']} threads, torch "
+        f"{meta['torch']}. Matmul peak measured in the same run: fp32 "
+        f"{peak['fp32_gflop_per_s']:.0f} GFLOP/s, bf16 {peak['bf16_gflop_per_s']:.0f} GFLOP/s.",
+        "",
+        "| preset | parameters | measurement | result | GFLOP | achieved GFLOP/s | "
+        "fraction of peak | peak RSS (MB) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        what = (
+            f"{r['latency_ms']:.0f} ms per pair (6 iterations)"
+            if "latency_ms" in r
+            else f"{r['pairs_per_s']:.1f} pairs/s (batch {r['batch']}, 2 iterations)"
+        )
+        lines.append(
+            f"| {r['preset']} | {r['parameters']:,} | {r['mode']} | {what} | "
+            f"{r['gflop']:.1f} | {r['gflop_per_s']:.0f} | "
+            f"{r['fraction_of_matmul_peak']:.1%} | {r['peak_rss_mb']:.0f} |"
+        )
+    (args.out / "bm_dcdnet.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
