@@ -98,12 +98,21 @@ def bench(width: int, height: int, repeats: int) -> dict:
         ),
     }
     o3d_times["total"] = sum(o3d_times.values())
+    # Farthest point sampling of one sack (the largest instance) to 1024 points, both backends.
+    from bagreg.preprocess import farthest_point_sampling
+
+    bag = max(seg.instances, key=lambda i: len(i.points)).points
+    fps = {
+        backend: median_ms(lambda b=backend: farthest_point_sampling(bag, 1024, 0, b), repeats)
+        for backend in ("open3d", "numpy")
+    }
     return {
         "points": n_points,
         "after_voxel": len(seg.points),
         "instances": len(seg.instances),
         "bagreg_ms": ours,
         "open3d_ms": o3d_times,
+        "fps_one_instance": {"points": len(bag), "samples": 1024, "ms": fps},
     }
 
 
@@ -151,7 +160,18 @@ def main() -> None:
                 f"| {k} | {r['bagreg_ms'].get(k, float('nan')):.1f} | "
                 f"{'-' if o is None else f'{o:.1f}'} |"
             )
-        lines.append("")
+        f = r["fps_one_instance"]
+        lines += [
+            "",
+            f"Farthest point sampling of the largest instance ({f['points']} points) to "
+            f"1024: Open3D {f['ms']['open3d']:.1f} ms, numpy reference {f['ms']['numpy']:.1f} ms.",
+            "",
+        ]
+    lines += [
+        "The Open3D column has no sampling stage (its total omits it). Target: the whole",
+        "pipeline under 150 ms for a 640x480 frame on two cores.",
+        "",
+    ]
     (args.out / "bm_preprocess.md").write_text("\n".join(lines))
     print("\n".join(lines))
 

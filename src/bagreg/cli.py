@@ -237,6 +237,37 @@ def train_cmd(
     typer.echo(f"run folder: {run}")
 
 
+@app.command("bench")
+def bench_cmd(
+    protocol: Annotated[str, typer.Option(help="Pair protocol: clean, noise, partial, crop, ...")],
+    methods: Annotated[str, typer.Option(help="Comma-separated methods, e.g. icp,dcdnet+icp.")],
+    split: Annotated[
+        str, typer.Option(help="ModelNet40 split: paper, official, unseen.")
+    ] = "paper",
+    limit: Annotated[int | None, typer.Option(min=1, help="Only the first N test pairs.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Results folder.")] = None,
+    weights: Annotated[Path | None, typer.Option(help="Weights for dcdnet.")] = None,
+    data_root: Annotated[Path | None, typer.Option(help="Data root (else BAGREG_DATA).")] = None,
+) -> None:
+    """Run methods on the same deterministic test pairs; write per-pair CSVs and a summary."""
+    from bagreg.eval.bench import run_benchmark
+
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    out = out or Path("bench") / f"{protocol}_{split}"
+    options = {"dcdnet": {"weights": str(weights)}} if weights is not None else {}
+    run_benchmark(
+        protocol,
+        names,
+        out,
+        split=split,
+        limit=limit,
+        options=options,
+        data_root=None if data_root is None else str(data_root),
+    )
+    typer.echo((out / "summary.md").read_text())
+    typer.echo(f"wrote {out}/ (pairs_*.csv, summary.json, summary.md, provenance.json)")
+
+
 def main() -> None:
     """Console entry point: user errors become one line on stderr and exit code 2."""
     try:

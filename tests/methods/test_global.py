@@ -9,8 +9,10 @@ from bagreg.methods import get_method
 @pytest.mark.parametrize("name", ["ransac", "fgr"])
 def test_global_methods_recover_a_large_rotation(modelnet_test, name):
     tmpl = modelnet_test.points[0].astype(np.float64)  # an airplane: distinctive geometry
-    T = make_transform(axis_angle_to_matrix(np.radians(120.0) * np.array([0.0, 0.6, 0.8])),
-                       np.array([0.3, -0.2, 0.1]))
+    T = make_transform(
+        axis_angle_to_matrix(np.radians(120.0) * np.array([0.0, 0.6, 0.8])),
+        np.array([0.3, -0.2, 0.1]),
+    )
     src = apply(inverse(T), tmpl)[np.random.default_rng(1).permutation(1024)]
     res = get_method(name).register(src, tmpl)
     assert err_r(res.T_template_source[:3, :3], T[:3, :3]) < 2.0
@@ -22,8 +24,9 @@ def test_global_methods_recover_a_large_rotation(modelnet_test, name):
 
 def test_ransac_is_repeatable(modelnet_test):
     tmpl = modelnet_test.points[5].astype(np.float64)
-    src = apply(inverse(make_transform(axis_angle_to_matrix(np.array([0.0, 0.0, 1.0])),
-                                       np.zeros(3))), tmpl)
+    src = apply(
+        inverse(make_transform(axis_angle_to_matrix(np.array([0.0, 0.0, 1.0])), np.zeros(3))), tmpl
+    )
     a = get_method("ransac", seed=3).register(src, tmpl).T_template_source
     b = get_method("ransac", seed=3).register(src, tmpl).T_template_source
     np.testing.assert_array_equal(a, b)

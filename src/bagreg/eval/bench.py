@@ -1,0 +1,209 @@
+"""``bagreg bench``: every method on the same deterministic pairs, with full provenance.
+
+Writes into the output folder: ``pairs_<method>.csv`` (one row per pair: every metric of
+``PairMetrics`` plus fitness), ``summary.json`` / ``summary.md`` (the paper's six columns,
+recall, Chamfer, time per pair) and ``provenance.json`` (protocol, split, seed, pairs,
+method options, weights files with their hash and training config, device, threads, library
+versions, git revision, date). Interrupted runs resume: pairs already in a CSV are skipped.
+A method spec ``name+icp`` runs ICP refinement from the method's result.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import platform
+import time
+from dataclasses import asdict
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bagreg.data.modelnet import split_shapes
+from bagreg.data.protocols import TEST_SEED, get_protocol, test_pair
+from bagreg.errors import BagregError
+from bagreg.eval.metrics import MetricSummary, PairMetrics, pair_metrics, summarize
+from bagreg.methods import METHODS, RegistrationMethod, get_method
+
+PAIR_FIELDS = ("index", *PairMetrics._fields, "fitness")
+REFINE = {"stages": (0.05, 0.02)}  # ICP refinement from a method's result: fine scales only
+
+
+def parse_method(spec: str) -> tuple[str, bool]:
+    """``"dcdnet+icp"`` -> ``("dcdnet", True)``; unknown names raise with the valid ones."""
+    name, _, suffix = spec.partition("+")
+    if name not in METHODS or suffix not in ("", "icp"):
+        raise BagregError(
+            f"unknown method {spec!r}; choose from {', '.join(METHODS)} (each optionally with +icp)"
+        )
+    return name, suffix == "icp"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _weights_provenance(method: RegistrationMethod) -> dict[str, Any] | None:
+    path = getattr(method, "_weights_path", None)
+    if path is None:
+        return None
+    p = Path(path())
+    from bagreg.train.checkpoint import safe_load
+
+    blob = safe_load(p)
+    meta = blob.get("meta", {}) if isinstance(blob, dict) else {}
+    return {
+        "file": str(p),
+        "sha256": _sha256(p),
+        "training_config": meta.get("config"),
+        "trained_epochs": meta.get("epoch"),
+        "trained_steps": meta.get("step"),
+        "training_env": meta.get("env"),
+    }
+
+
+def _done(path: Path) -> dict[int, PairMetrics]:
+    if not path.exists():
+        return {}
+    with open(path) as f:
+        return {
+            int(r["index"]): PairMetrics(*(float(r[k]) for k in PairMetrics._fields))
+            for r in csv.DictReader(f)
+        }
+
+
+def run_benchmark(
+    protocol: str,
+    methods: list[str],
+    out_dir: Path,
+    split: str = "paper",
+    limit: int | None = None,
+    seed: int = TEST_SEED,
+    options: dict[str, dict[str, Any]] | None = None,
+    data_root: str | None = None,
+    progress: bool = True,
+) -> dict[str, MetricSummary]:
+    """Runs ``methods`` on pairs ``0..limit-1`` of the test part of ``split`` under ``protocol``;
+    returns each method's summary and writes the files described in the module docstring."""
+    specs = [(m, *parse_method(m)) for m in methods]
+    proto = get_protocol(protocol)
+    shapes, _ = split_shapes(split, "test", data_root)
+    n = len(shapes) if limit is None else min(limit, len(shapes))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    options = options or {}
+    summaries: dict[str, MetricSummary] = {}
+    provenance: dict[str, Any] = {
+        "protocol": asdict(proto),
+        "split": split,
+        "subset": "test",
+        "seed": seed,
+        "pairs": n,
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "methods": {},
+        "env": _env(),
+    }
+    for spec, name, refine in specs:
+        method = get_method(name, **options.get(name, {}))
+        fine = get_method("icp", **REFINE) if refine else None
+        csv_path = out_dir / f"pairs_{spec.replace('+', '_')}.csv"
+        done = _done(csv_path)
+        todo = [i for i in range(n) if i not in done]
+        bar = None
+        if progress and todo:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n, initial=n - len(todo), desc=spec, unit="pair")
+        new = not csv_path.exists()
+        with open(csv_path, "a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(PAIR_FIELDS)
+            for i in todo:
+                pair = test_pair(shapes, proto, i, seed)
+                src, tmpl = pair.source.astype(np.float64), pair.template.astype(np.float64)
+                t0 = time.perf_counter()
+                res = method.register(src, tmpl)
+                if fine is not None:
+                    res = fine.register(src, tmpl, init=res.T_template_source)
+                ms = (time.perf_counter() - t0) * 1000.0
+                m = pair_metrics(
+                    res.T_template_source,
+                    pair.T_template_source,
+                    pair.source,
+                    pair.template,
+                    pair.raw,
+                    time_ms=ms,
+                )
+                done[i] = m
+                w.writerow([i, *m, res.fitness])
+                f.flush()
+                if bar is not None:
+                    bar.update(1)
+        if bar is not None:
+            bar.close()
+        summaries[spec] = summarize([done[i] for i in range(n)])
+        provenance["methods"][spec] = {
+            "options": _jsonable(asdict(method)),
+            "refine_icp": _jsonable(REFINE) if refine else None,
+            "weights": _weights_provenance(method),
+        }
+    (out_dir / "summary.json").write_text(
+        json.dumps({k: v.as_dict() for k, v in summaries.items()}, indent=2) + "\n"
+    )
+    (out_dir / "provenance.json").write_text(json.dumps(provenance, indent=2) + "\n")
+    (out_dir / "summary.md").write_text(summary_table(summaries, provenance))
+    return summaries
+
+
+def _jsonable(d: Any) -> Any:
+    return json.loads(json.dumps(d, default=str))
+
+
+def _env() -> dict[str, Any]:
+    import open3d
+    import scipy
+    import torch
+
+    from bagreg.train.checkpoint import git_revision
+
+    return {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "torch": str(torch.__version__),
+        "torch_threads": torch.get_num_threads(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "open3d": open3d.__version__,
+        "device": "cpu",
+        "git": git_revision(),
+    }
+
+
+def summary_table(summaries: dict[str, MetricSummary], prov: dict[str, Any]) -> str:
+    """The Markdown table of a benchmark run, with its protocol line."""
+    p = prov["protocol"]
+    lines = [
+        f"Protocol `{p['name']}` (rotation U[0, {p['max_angle_deg']:g}] deg per Euler angle, "
+        f"translation U[-{p['max_translation']:g}, {p['max_translation']:g}], "
+        f"{p['num_points']} points, sampling `{p['sampling']}`, noise std "
+        f"{p['noise_std']:g}), ModelNet40 `{prov['split']}` split test part, "
+        f"{prov['pairs']} pairs, seed {prov['seed']}, {prov['date']}, git {prov['env']['git']}.",
+        "",
+        "| method | MAE(R) | RMSE(R) | Error(R) | MAE(t) | RMSE(t) | Error(t) | "
+        "recall 1deg/0.01 | recall 5deg/0.05 | Chamfer | ms/pair |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, s in summaries.items():
+        lines.append(
+            f"| {name} | {s.mae_r:.3f} | {s.rmse_r:.3f} | {s.err_r:.3f} | {s.mae_t:.4f} | "
+            f"{s.rmse_t:.4f} | {s.err_t:.4f} | {s.recall_r1_t001:.3f} | "
+            f"{s.recall_r5_t005:.3f} | {s.chamfer:.5f} | {s.time_ms:.1f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["parse_method", "run_benchmark", "summary_table"]

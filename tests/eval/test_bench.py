@@ -1,0 +1,30 @@
+import csv
+import json
+
+import pytest
+
+from bagreg.errors import BagregError
+from bagreg.eval.bench import parse_method, run_benchmark
+
+
+def test_benchmark_files_and_resume(tmp_path, modelnet_test):
+    s1 = run_benchmark("clean", ["icp", "icp+icp"], tmp_path, limit=4, progress=False)
+    assert set(s1) == {"icp", "icp+icp"} and s1["icp"].n == 4
+    rows = list(csv.DictReader(open(tmp_path / "pairs_icp.csv")))
+    assert [int(r["index"]) for r in rows] == [0, 1, 2, 3]
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert prov["protocol"]["name"] == "clean" and prov["pairs"] == 4 and prov["seed"] == 1234
+    assert prov["methods"]["icp+icp"]["refine_icp"] is not None and "git" in prov["env"]
+    assert "| icp |" in (tmp_path / "summary.md").read_text()
+    # a rerun with more pairs computes only the new ones and keeps the old rows
+    s2 = run_benchmark("clean", ["icp"], tmp_path, limit=6, progress=False)
+    rows2 = list(csv.DictReader(open(tmp_path / "pairs_icp.csv")))
+    assert len(rows2) == 6 and rows2[:4] == rows
+    assert s2["icp"].n == 6
+
+
+def test_method_specs():
+    assert parse_method("dcdnet+icp") == ("dcdnet", True)
+    assert parse_method("fgr") == ("fgr", False)
+    with pytest.raises(BagregError, match="unknown method"):
+        parse_method("icp+foo")
