@@ -268,6 +268,74 @@ def bench_cmd(
     typer.echo(f"wrote {out}/ (pairs_*.csv, summary.json, summary.md, provenance.json)")
 
 
+@app.command("synth")
+def synth_cmd(
+    out: Annotated[Path, typer.Option(help="Folder for the scenes.")],
+    scenes: Annotated[int, typer.Option(min=1, help="Number of scenes.")] = 10,
+    seed: Annotated[int, typer.Option(help="Seed of the first scene.")] = 0,
+) -> None:
+    """Synthetic bag scenes (cloud, depth PNG, intrinsics, ground truth, hand-eye)."""
+    from bagreg.data.scenes import synth
+
+    files = synth(out, scenes, seed)
+    typer.echo(f"wrote {scenes} scene(s), {len(files)} files, into {out}/")
+
+
+@app.command("locate")
+def locate_cmd(
+    scene: Annotated[Path, typer.Argument(help="Camera frame: PLY/PCD/XYZ/NPY or depth PNG.")],
+    template: Annotated[str, typer.Option(help="Template name or point cloud / mesh file.")],
+    intrinsics: Annotated[Path | None, typer.Option(help="Intrinsics JSON for a PNG.")] = None,
+    hand_eye: Annotated[
+        Path | None, typer.Option(help="T_base_camera (JSON/YAML); poses in the base frame.")
+    ] = None,
+    pose_format: Annotated[str, typer.Option(help="json, ros, abb, kuka or ur.")] = "json",
+    method: Annotated[str, typer.Option(help="icp, ransac, fgr or dcdnet (then ICP).")] = "icp",
+    weights: Annotated[Path | None, typer.Option(help="Weights for dcdnet.")] = None,
+    tool_yaw: Annotated[float, typer.Option(help="Current tool yaw, degrees (base frame).")] = 0.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    out: Annotated[Path | None, typer.Option(help="Also write result.json there.")] = None,
+) -> None:
+    """Find the bags in a camera frame; poses (base frame with --hand-eye) and grasps."""
+    from bagreg.app.locate import LocateConfig, locate
+    from bagreg.io import read_depth_image, read_intrinsics, read_point_cloud
+    from bagreg.io.poses import POSE_FORMATS, read_hand_eye
+
+    if pose_format not in POSE_FORMATS:
+        raise BagregError(f"--pose-format {pose_format!r}: choose one of {', '.join(POSE_FORMATS)}")
+    if scene.suffix.lower() == ".png":
+        if intrinsics is None:
+            raise BagregError(f"{scene} is a depth image: pass --intrinsics camera.json")
+        cloud = read_depth_image(scene, read_intrinsics(intrinsics))
+    else:
+        cloud = read_point_cloud(scene)
+    T_bc = read_hand_eye(hand_eye) if hand_eye is not None else None
+    cfg = LocateConfig(
+        method=method, weights=None if weights is None else str(weights), tool_yaw_deg=tool_yaw
+    )
+    res = locate(cloud.points, template, T_bc, cfg)
+    body = res.to_json(pose_format)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "result.json").write_text(json.dumps(body, indent=2) + "\n")
+    if as_json:
+        typer.echo(json.dumps(body))
+        return
+    typer.echo(f"{len(res.bags)} bag(s) in the {res.frame} frame, pick order:")
+    for b in body["bags"]:
+        typer.echo(
+            f"  bag {b['id']}: position [{', '.join(f'{v:.4f}' for v in b['position'])}] m, "
+            f"q_wxyz [{', '.join(f'{v:.4f}' for v in b['quaternion_wxyz'])}], confidence "
+            f"{b['confidence']:.2f}, grasp at "
+            f"[{', '.join(f'{v:.4f}' for v in b['grasp']['point'])}]"
+        )
+    for r in res.rejected:
+        typer.echo(f"  rejected instance {r.instance} ({r.num_points} points): {r.reason}")
+    for w in res.warnings:
+        typer.echo(f"  warning: {w}", err=True)
+    typer.echo(f"  time {res.timing_ms['total']:.0f} ms")
+
+
 def main() -> None:
     """Console entry point: user errors become one line on stderr and exit code 2."""
     try:

@@ -1,0 +1,292 @@
+"""``bagreg locate``: bag poses in the robot's frame, with grasps, confidence and pick order.
+
+scene (camera frame) -> preprocess (plane, outliers, instances) -> per instance: the full
+resolution points of the instance, an initial pose from the support plane and the instance's
+principal axes, registration to the template (ICP, or a global method, or DCDNet-Att, then ICP
+on the full-resolution points) -> confidence from the inlier fraction -> symmetry-aware pose
+choice -> ``T_base_bag = T_base_camera @ T_camera_bag`` -> grasp -> pick order.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from bagreg.data.bags import SACK_SYMMETRIES, TEMPLATES, get_template, template_cloud
+from bagreg.errors import BagregError
+from bagreg.geometry import inverse, make_transform, transform_to_quaternion
+from bagreg.methods import get_method
+from bagreg.preprocess import PreprocessConfig, preprocess
+from bagreg.preprocess.config import ClusterConfig, OutlierConfig, VoxelConfig
+
+#: a cell over a pallet: 1 cm voxels, 10-neighbour statistical filter, 3 cm linking distance
+BAG_CELL = PreprocessConfig(
+    voxel=VoxelConfig(size=0.01, min_points=60000),
+    outliers=OutlierConfig(k=10),
+    cluster=ClusterConfig(eps=0.03, min_size=150),
+)
+
+
+@dataclass(frozen=True)
+class LocateConfig:
+    #: registration of each instance: icp (from the plane/axes prior), ransac, fgr, dcdnet
+    method: str = "icp"
+    #: weights for dcdnet
+    weights: str | None = None
+    #: a point is an inlier when within this distance of the template surface, metres
+    inlier_distance: float = 0.01
+    #: bags whose inlier fraction is below this are rejected, not reported
+    min_confidence: float = 0.7
+    #: ... and bags that cover less than this fraction of the template (a fragment, or a
+    #: bag mostly hidden under others): too little evidence for a pose to act on
+    min_coverage: float = 0.25
+    #: the tool's current yaw in the base frame, degrees: of a sack's two equivalent poses,
+    #: the one whose x axis is closest to it is reported
+    tool_yaw_deg: float = 0.0
+    #: points sampled on a named template
+    template_points: int = 4096
+
+
+class LocatedBag(NamedTuple):
+    id: int
+    T_frame_bag: np.ndarray
+    grasp_point: np.ndarray
+    approach: np.ndarray
+    confidence: float
+    rmse: float
+    num_points: int
+    template: str
+
+
+class Rejected(NamedTuple):
+    instance: int
+    num_points: int
+    confidence: float
+    reason: str
+
+
+class LocateResult(NamedTuple):
+    frame: str
+    bags: list[LocatedBag]
+    rejected: list[Rejected]
+    timing_ms: dict[str, float]
+    warnings: list[str]
+
+    def to_json(self, pose_format: str = "json") -> dict[str, Any]:
+        """The ``locate --json`` object of DESIGN.md (plus rejected instances and warnings)."""
+        from bagreg.io.poses import to_pose_format
+
+        bags = []
+        for b in self.bags:
+            q, t = transform_to_quaternion(b.T_frame_bag)
+            entry = {
+                "id": b.id,
+                "T_frame_bag": b.T_frame_bag.tolist(),
+                "position": t.tolist(),
+                "quaternion_wxyz": q.tolist(),
+                "grasp": {"point": b.grasp_point.tolist(), "approach": b.approach.tolist()},
+                "confidence": b.confidence,
+                "rmse": b.rmse,
+                "num_points": b.num_points,
+                "template": b.template,
+            }
+            if pose_format != "json":
+                entry["pose"] = {pose_format: to_pose_format(b.T_frame_bag, pose_format)}
+            bags.append(entry)
+        return {
+            "frame": self.frame,
+            "bags": bags,
+            "rejected": [r._asdict() for r in self.rejected],
+            "timing_ms": self.timing_ms,
+            "warnings": self.warnings,
+        }
+
+
+def resolve_template(template: str) -> tuple[str, np.ndarray, np.ndarray]:
+    """(name, points ``(M, 3)`` in the template frame, symmetry rotations) of a template name or
+    file (a point cloud or mesh in metres, whose frame is used as it is)."""
+    from pathlib import Path
+
+    if template in TEMPLATES:
+        get_template(template)
+        return template, template_cloud(template), SACK_SYMMETRIES
+    path = Path(template)
+    if not path.exists():
+        raise BagregError(
+            f"template {template!r} is neither a template name ({', '.join(TEMPLATES)}) nor a file"
+        )
+    from bagreg.io import read_mesh, read_point_cloud, sample_mesh_surface
+
+    try:
+        mesh = read_mesh(path)
+        pts = (
+            sample_mesh_surface(mesh, 4096, np.random.default_rng(0))
+            if len(mesh.triangles)
+            else mesh.vertices
+        )
+    except (BagregError, ValueError):
+        pts = read_point_cloud(path).points
+    extent = np.ptp(pts, axis=0).max()
+    if extent > 5.0:
+        raise BagregError(
+            f"{path}: the template spans {extent:.0f} units; in metres that is not "
+            "an object a robot picks. Is it in millimetres?"
+        )
+    return path.stem, pts, np.eye(3)[None]
+
+
+def _prior(points: np.ndarray, plane_normal: np.ndarray, template: np.ndarray) -> list[np.ndarray]:
+    """Initial ``T_camera_bag`` guesses: bag z along the plane normal, bag x along the
+    instance's major axis in the plane (and the other in-plane axis), origin below the centroid."""
+    n = plane_normal / np.linalg.norm(plane_normal)
+    c = points.mean(axis=0)
+    flat = (points - c) - np.outer((points - c) @ n, n)
+    _, _, vt = np.linalg.svd(flat, full_matrices=False)
+    guesses = []
+    for x in (vt[0], vt[1]):
+        x = x - (x @ n) * n
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(n, x), n], axis=1)  # columns: bag axes in the camera frame
+        origin = c - n * float(template[:, 2].mean())
+        guesses.append(make_transform(R, origin))
+    return guesses
+
+
+def _full_resolution(
+    raw: np.ndarray, processed: np.ndarray, labels: np.ndarray, voxel: float
+) -> list[np.ndarray]:
+    """The raw points of each instance: those whose nearest processed point is in it."""
+    from scipy.spatial import cKDTree
+
+    keep = labels >= 0
+    if not keep.any():
+        return []
+    d, j = cKDTree(processed[keep]).query(raw, distance_upper_bound=max(voxel, 0.005))
+    lab = np.full(len(raw), -1)
+    ok = np.isfinite(d)
+    lab[ok] = labels[keep][j[ok]]
+    return [raw[lab == i] for i in range(int(labels.max()) + 1)]
+
+
+def locate(
+    points: np.ndarray,
+    template: str,
+    T_base_camera: np.ndarray | None = None,
+    cfg: LocateConfig | None = None,
+    preprocess_cfg: PreprocessConfig | None = None,
+) -> LocateResult:
+    """Finds the bags of ``template`` in a camera-frame cloud ``(N, 3)`` (metres)."""
+    cfg = cfg or LocateConfig()
+    t0 = time.perf_counter()
+    name, tmpl, symmetries = resolve_template(template)
+    seg = preprocess(points, preprocess_cfg or BAG_CELL)
+    timing = {f"preprocess_{k}": v for k, v in seg.timings_ms.items()}
+    warnings = list(seg.warnings)
+    if seg.plane is None:
+        raise BagregError("locate needs the support plane (pallet/conveyor); it is disabled")
+    t1 = time.perf_counter()
+    voxel = (preprocess_cfg or BAG_CELL).voxel.size
+    pts = np.asarray(points, np.float64)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    full = _full_resolution(pts, seg.points, seg.labels, voxel)
+    icp = get_method("icp_plane", stages=(0.15, 0.05, 0.02))
+    glob = None
+    if cfg.method in ("ransac", "fgr"):
+        glob = get_method(cfg.method)
+    elif cfg.method == "dcdnet":
+        glob = get_method("dcdnet", weights=cfg.weights)
+    elif cfg.method != "icp":
+        raise BagregError(f"locate --method {cfg.method!r}: choose icp, ransac, fgr or dcdnet")
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(tmpl)
+    located, rejected = [], []
+    for i, inst in enumerate(seg.instances):
+        obs = full[i] if i < len(full) and len(full[i]) >= len(inst.points) else inst.points
+        if len(obs) > 20000:  # ICP cost grows with points; 2 cm apart is plenty for a sack
+            obs = obs[np.random.default_rng(i).choice(len(obs), 20000, replace=False)]
+        best = None
+        inits = [inverse(g) for g in _prior(inst.points, seg.plane.normal, tmpl)]
+        if glob is not None:
+            init = inits[0] if cfg.method == "dcdnet" else None
+            inits = [glob.register(obs, tmpl, init=init).T_template_source]
+        for init in inits:  # init: T_bag_camera
+            res = icp.register(obs, tmpl, init=init)
+            d, _ = tree.query(obs @ res.T_template_source[:3, :3].T + res.T_template_source[:3, 3])
+            inl = d <= cfg.inlier_distance
+            conf = float(inl.mean())
+            rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
+            if best is None or conf > best[1]:
+                best = (res.T_template_source, conf, rmse)
+        assert best is not None
+        T_bag_camera, conf, rmse = best
+        moved = obs @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]
+        dcov, _ = cKDTree(moved).query(tmpl, distance_upper_bound=2 * cfg.inlier_distance)
+        coverage = float(np.isfinite(dcov).mean())
+        if coverage < cfg.min_coverage:
+            rejected.append(
+                Rejected(
+                    i,
+                    len(obs),
+                    conf,
+                    f"it covers only {coverage:.0%} of the template (a fragment, or mostly hidden)",
+                )
+            )
+            continue
+        if conf < cfg.min_confidence:
+            rejected.append(
+                Rejected(
+                    i,
+                    len(obs),
+                    conf,
+                    f"only {conf:.0%} of its points lie within "
+                    f"{cfg.inlier_distance * 1000:.0f} mm of the template "
+                    "(not this product, merged bags, or a bad registration)",
+                )
+            )
+            continue
+        T_camera_bag = inverse(T_bag_camera)
+        located.append((i, T_camera_bag, conf, rmse, len(obs)))
+    t2 = time.perf_counter()
+
+    frame = "camera" if T_base_camera is None else "base"
+    T_fc = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, np.float64)
+    yaw = np.radians(cfg.tool_yaw_deg)
+    tool_x = np.array([np.cos(yaw), np.sin(yaw)])
+    crown = np.array([0.0, 0.0, float(tmpl[:, 2].max())])
+    bags = []
+    for i, T_cb, conf, rmse, npts in located:
+        T = T_fc @ T_cb
+        # of the equivalent poses (symmetries of the template), the one whose x axis points
+        # most along the tool's yaw, so the wrist turns least
+        cands = [T @ make_transform(g, np.zeros(3)) for g in symmetries]
+        T = max(cands, key=lambda c: float(c[:2, 0] @ tool_x))
+        grasp = T[:3, :3] @ crown + T[:3, 3]
+        approach = -T[:3, 2]  # the tool moves down onto the top surface, along -z of the bag
+        bags.append(LocatedBag(i, T, grasp, approach, conf, rmse, npts, name))
+    # pick order: top layer first (highest grasp point, in 8 cm bands), then nearest the base
+    if frame == "base":
+        bags.sort(
+            key=lambda b: (
+                -np.floor(b.grasp_point[2] / 0.08),
+                float(np.linalg.norm(b.grasp_point[:2])),
+            )
+        )
+    else:  # camera frame: nearest the camera is on top
+        bags.sort(
+            key=lambda b: (
+                np.floor(b.grasp_point[2] / 0.08),
+                float(b.grasp_point[0] ** 2 + b.grasp_point[1] ** 2),
+            )
+        )
+    bags = [b._replace(id=k) for k, b in enumerate(bags)]
+    if not bags:
+        warnings.append(
+            "no bag was located" + (f"; {len(rejected)} instance(s) rejected" if rejected else "")
+        )
+    timing["register"] = (t2 - t1) * 1000.0
+    timing["total"] = (time.perf_counter() - t0) * 1000.0
+    return LocateResult(frame, bags, rejected, timing, warnings)
