@@ -9,7 +9,7 @@ from bagreg.app.locate import locate
 from bagreg.data.bags import SACK_SYMMETRIES, TEMPLATES, Deformation, get_template, sample_sack_top
 from bagreg.data.scenes import SceneConfig, render_scene, write_scene
 from bagreg.errors import BagregError
-from bagreg.eval.metrics import symmetric_err_r
+from bagreg.eval.metrics import object_symmetric_err_r
 from bagreg.io import depth_to_points
 
 ONE_BAG = SceneConfig(
@@ -51,7 +51,7 @@ def test_locate_one_undeformed_bag_in_the_base_frame():
     bag = res.bags[0]
     T_true = scene.T_base_world @ scene.bags[0].T_world_bag
     assert np.linalg.norm(bag.T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.005
-    assert symmetric_err_r(bag.T_frame_bag[:3, :3], T_true[:3, :3], SACK_SYMMETRIES) < 2.0
+    assert object_symmetric_err_r(bag.T_frame_bag[:3, :3], T_true[:3, :3], SACK_SYMMETRIES) < 0.5
     assert bag.confidence > 0.9
     assert bag.approach @ np.array([0.0, 0.0, -1.0]) > 0.95  # the tool comes down
     out = res.to_json("kuka")

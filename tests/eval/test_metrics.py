@@ -65,6 +65,15 @@ def test_symmetric_error_accepts_the_flipped_sack():
     assert symmetric_err_r(rz(33.0), R_gt, SACK_SYMMETRIES) == pytest.approx(3.0)
 
 
+def test_object_symmetry_acts_in_the_object_frame():
+    from bagreg.eval.metrics import object_symmetric_err_r
+
+    tilted = Rotation.from_euler("ZYX", [30.0, 5.0, 3.0], degrees=True).as_matrix()
+    turned = tilted @ SACK_SYMMETRIES[1]  # the same sack, turned about its own normal
+    assert object_symmetric_err_r(turned, tilted, SACK_SYMMETRIES) == pytest.approx(0, abs=1e-6)
+    assert symmetric_err_r(turned, tilted, SACK_SYMMETRIES) > 5.0  # the other convention
+
+
 def test_chamfer_zero_at_truth_and_grows_with_error():
     rng = np.random.default_rng(4)
     raw = rng.normal(size=(300, 3))

@@ -171,6 +171,42 @@ def _full_resolution(
     return [raw[lab == i] for i in range(int(labels.max()) + 1)]
 
 
+class _TemplateFitter:
+    """Point-to-plane ICP against one template, whose normals are estimated once."""
+
+    def __init__(self, template: np.ndarray) -> None:
+        import open3d as o3d
+
+        from bagreg.methods.base import median_spacing
+        from bagreg.methods.classical import cloud_radius
+
+        self.radius = cloud_radius(template)
+        self.pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(template))
+        self.pc.estimate_normals(
+            o3d.geometry.KDTreeSearchParamHybrid(4.0 * median_spacing(template), 20)
+        )
+
+    def fit(self, points: np.ndarray, init: np.ndarray, stages: tuple[float, ...]) -> np.ndarray:
+        """``T_template_points`` refined from ``init``, one ICP run per stage (template radii)."""
+        import open3d as o3d
+
+        reg = o3d.pipelines.registration
+        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+        T = init
+        for f in stages:
+            res = reg.registration_icp(
+                src,
+                self.pc,
+                f * self.radius,
+                T,
+                reg.TransformationEstimationPointToPlane(),
+                reg.ICPConvergenceCriteria(1e-7, 1e-7, 40),
+            )
+            if len(res.correspondence_set) >= 3:
+                T = np.asarray(res.transformation)
+        return T
+
+
 def locate(
     points: np.ndarray,
     template: str,
@@ -192,7 +228,7 @@ def locate(
     pts = np.asarray(points, np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
     full = _full_resolution(pts, seg.points, seg.labels, voxel)
-    icp = get_method("icp_plane", stages=(0.15, 0.05, 0.02))
+    fitter = _TemplateFitter(tmpl)
     glob = None
     if cfg.method in ("ransac", "fgr"):
         glob = get_method(cfg.method)
@@ -206,21 +242,29 @@ def locate(
     located, rejected = [], []
     for i, inst in enumerate(seg.instances):
         obs = full[i] if i < len(full) and len(full[i]) >= len(inst.points) else inst.points
-        if len(obs) > 20000:  # ICP cost grows with points; 2 cm apart is plenty for a sack
-            obs = obs[np.random.default_rng(i).choice(len(obs), 20000, replace=False)]
+        if len(obs) > 8000:  # ICP cost grows with points; 8000 on a sack is plenty
+            obs = obs[np.random.default_rng(i).choice(len(obs), 8000, replace=False)]
         best = None
         inits = [inverse(g) for g in _prior(inst.points, seg.plane.normal, tmpl)]
         if glob is not None:
             init = inits[0] if cfg.method == "dcdnet" else None
             inits = [glob.register(obs, tmpl, init=init).T_template_source]
-        for init in inits:  # init: T_bag_camera
-            res = icp.register(obs, tmpl, init=init)
-            d, _ = tree.query(obs @ res.T_template_source[:3, :3].T + res.T_template_source[:3, 3])
-            inl = d <= cfg.inlier_distance
-            conf = float(inl.mean())
-            rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
-            if best is None or conf > best[1]:
-                best = (res.T_template_source, conf, rmse)
+        # coarse fits of every hypothesis on a subsample; the best is refined on all points
+        sub = (
+            obs
+            if len(obs) <= 1500
+            else obs[np.random.default_rng(i).choice(len(obs), 1500, replace=False)]
+        )
+        coarse = [fitter.fit(sub, init, (0.15, 0.05)) for init in inits]
+        scores = [
+            float((tree.query(sub @ T[:3, :3].T + T[:3, 3])[0] <= cfg.inlier_distance).mean())
+            for T in coarse
+        ]
+        T = fitter.fit(obs, coarse[int(np.argmax(scores))], (0.02,))
+        d, _ = tree.query(obs @ T[:3, :3].T + T[:3, 3])
+        inl = d <= cfg.inlier_distance
+        rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
+        best = (T, float(inl.mean()), rmse)
         assert best is not None
         T_bag_camera, conf, rmse = best
         moved = obs @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]

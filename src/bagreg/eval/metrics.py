@@ -90,6 +90,21 @@ def symmetric_err_r(R_pred: np.ndarray, R_gt: np.ndarray, symmetries: np.ndarray
     return np.min(np.stack(errs, axis=-1), axis=-1)
 
 
+def object_symmetric_err_r(
+    R_frame_obj_pred: np.ndarray, R_frame_obj_gt: np.ndarray, symmetries: np.ndarray
+) -> np.ndarray:
+    """Symmetry-aware rotation error ``(*)`` of an object pose ``R_frame_obj`` (an object's
+    axes in some frame, such as ``T_base_bag``). The symmetries act in the object frame, on the
+    right: ``R_gt @ g``; ``symmetric_err_r`` is for ``T_template_source``, where they act on the
+    left. (The two agree only for rotations that commute with every ``g``.)"""
+    swap = np.swapaxes
+    return symmetric_err_r(
+        swap(np.asarray(R_frame_obj_pred), -1, -2),
+        swap(np.asarray(R_frame_obj_gt), -1, -2),
+        symmetries,
+    )
+
+
 def chamfer_modified(
     source: np.ndarray,
     template: np.ndarray,
