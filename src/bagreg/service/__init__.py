@@ -1,0 +1,1 @@
+"""The HTTP service (``bagreg serve``)."""
