@@ -1,6 +1,6 @@
 """A bounded load test of ``bagreg serve`` on loopback.
 
-    .venv/bin/python benchmarks/bm_service.py [--clients 8] [--seconds 60] [--out benchmarks/results]
+    .venv/bin/python benchmarks/bm_service.py [--clients 8] [--seconds 60] [--out DIR]
 
 Starts a server process, then ``--clients`` threads post the same one-sack 640x480 scene
 (PLY, about 300k points) to ``/v1/locate`` for ``--seconds``. Reports throughput,
