@@ -81,7 +81,7 @@ def register_cmd(
 ) -> None:
     """Register SOURCE to TEMPLATE and print T_template_source (maps source into template)."""
     from bagreg.io import read_point_cloud
-    from bagreg.methods import METHODS, get_method
+    from bagreg.methods import METHODS, get_method, refine_with_icp
 
     if method not in METHODS:
         raise BagregError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -99,12 +99,7 @@ def register_cmd(
     tmpl = read_point_cloud(template)
     result = get_method(method, **options).register(src.points, tmpl.points)
     if refine is Refine.icp:
-        from dataclasses import replace
-
-        refined = get_method("icp", stages=(0.05, 0.02)).register(
-            src.points, tmpl.points, init=result.T_template_source
-        )
-        result = replace(refined, method=f"{method}+icp", time_ms=result.time_ms + refined.time_ms)
+        result = refine_with_icp(result, src.points, tmpl.points)
     if as_json:
         typer.echo(json.dumps(result.to_json()))
         return
@@ -163,19 +158,14 @@ def preprocess_cmd(
 ) -> None:
     """Remove the background plane and outliers, cluster the objects, sample each one."""
     from bagreg.config import load_yaml, to_dict
-    from bagreg.io import read_depth_image, read_intrinsics, read_point_cloud
+    from bagreg.io import read_scene
     from bagreg.preprocess import PreprocessConfig, preprocess
     from bagreg.preprocess.report import write_segmentation
 
     cfg = load_yaml(PreprocessConfig, config)
     if out.exists() and any(out.iterdir()) and not force:
         raise BagregError(f"{out} is not empty; choose another --out or pass --force")
-    if scene.suffix.lower() == ".png":
-        if intrinsics is None:
-            raise BagregError(f"{scene} is a depth image: pass --intrinsics camera.json")
-        cloud = read_depth_image(scene, read_intrinsics(intrinsics))
-    else:
-        cloud = read_point_cloud(scene)
+    cloud = read_scene(scene, intrinsics)
     seg = preprocess(cloud.points, cfg)
     write_segmentation(seg, out, to_dict(cfg))
     plane = seg.plane
@@ -298,17 +288,12 @@ def locate_cmd(
 ) -> None:
     """Find the bags in a camera frame; poses (base frame with --hand-eye) and grasps."""
     from bagreg.app.locate import LocateConfig, locate
-    from bagreg.io import read_depth_image, read_intrinsics, read_point_cloud
+    from bagreg.io import read_scene
     from bagreg.io.poses import POSE_FORMATS, read_hand_eye
 
     if pose_format not in POSE_FORMATS:
         raise BagregError(f"--pose-format {pose_format!r}: choose one of {', '.join(POSE_FORMATS)}")
-    if scene.suffix.lower() == ".png":
-        if intrinsics is None:
-            raise BagregError(f"{scene} is a depth image: pass --intrinsics camera.json")
-        cloud = read_depth_image(scene, read_intrinsics(intrinsics))
-    else:
-        cloud = read_point_cloud(scene)
+    cloud = read_scene(scene, intrinsics)
     T_bc = read_hand_eye(hand_eye) if hand_eye is not None else None
     cfg = LocateConfig(
         method=method, weights=None if weights is None else str(weights), tool_yaw_deg=tool_yaw

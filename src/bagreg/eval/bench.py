@@ -26,10 +26,15 @@ from bagreg.data.modelnet import split_shapes
 from bagreg.data.protocols import TEST_SEED, get_protocol, test_pair
 from bagreg.errors import BagregError
 from bagreg.eval.metrics import MetricSummary, PairMetrics, pair_metrics, summarize
-from bagreg.methods import METHODS, RegistrationMethod, get_method
+from bagreg.methods import (
+    METHODS,
+    REFINE_STAGES,
+    RegistrationMethod,
+    get_method,
+    refine_with_icp,
+)
 
 PAIR_FIELDS = ("index", *PairMetrics._fields, "fitness")
-REFINE = {"stages": (0.05, 0.02)}  # ICP refinement from a method's result: fine scales only
 
 
 def parse_method(spec: str) -> tuple[str, bool]:
@@ -107,7 +112,6 @@ def run_benchmark(
     }
     for spec, name, refine in specs:
         method = get_method(name, **options.get(name, {}))
-        fine = get_method("icp", **REFINE) if refine else None
         csv_path = out_dir / f"pairs_{spec.replace('+', '_')}.csv"
         done = _done(csv_path)
         todo = [i for i in range(n) if i not in done]
@@ -126,8 +130,8 @@ def run_benchmark(
                 src, tmpl = pair.source.astype(np.float64), pair.template.astype(np.float64)
                 t0 = time.perf_counter()
                 res = method.register(src, tmpl)
-                if fine is not None:
-                    res = fine.register(src, tmpl, init=res.T_template_source)
+                if refine:
+                    res = refine_with_icp(res, src, tmpl)
                 ms = (time.perf_counter() - t0) * 1000.0
                 m = pair_metrics(
                     res.T_template_source,
@@ -147,7 +151,7 @@ def run_benchmark(
         summaries[spec] = summarize([done[i] for i in range(n)])
         provenance["methods"][spec] = {
             "options": _jsonable(asdict(method)),
-            "refine_icp": _jsonable(REFINE) if refine else None,
+            "refine_icp": {"stages": list(REFINE_STAGES)} if refine else None,
             "weights": _weights_provenance(method),
         }
     (out_dir / "summary.json").write_text(

@@ -12,6 +12,7 @@ from bagreg.io.formats import (
     read_mesh,
     read_off,
     read_point_cloud,
+    read_scene,
     sample_mesh_surface,
 )
 from bagreg.io.ply import write_ply
@@ -28,6 +29,7 @@ __all__ = [
     "read_mesh",
     "read_off",
     "read_point_cloud",
+    "read_scene",
     "sample_mesh_surface",
     "write_depth_png",
     "write_ply",

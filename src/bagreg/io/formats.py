@@ -57,6 +57,22 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
     return cloud
 
 
+def read_scene(path: str | os.PathLike, intrinsics: str | os.PathLike | None = None) -> PointCloud:
+    """A camera frame: a depth PNG with its intrinsics JSON, or any point cloud file."""
+    path = Path(path)
+    if path.suffix.lower() == ".png":
+        from bagreg.io.depth import read_depth_image, read_intrinsics
+
+        if intrinsics is None:
+            raise PointCloudFileError(
+                path,
+                "a depth image needs camera intrinsics; pass them "
+                "(for example --intrinsics camera.json)",
+            )
+        return read_depth_image(path, read_intrinsics(intrinsics))
+    return read_point_cloud(path)
+
+
 def read_mesh(path: str | os.PathLike) -> Mesh:
     """Reads a triangle mesh from OFF or PLY."""
     path = Path(path)

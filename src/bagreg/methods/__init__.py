@@ -35,6 +35,18 @@ def get_method(name: str, **options: Any) -> RegistrationMethod:
         raise BagregError(f"method {name}: bad option ({e})") from None
 
 
+#: ICP refinement from another method's result: the fine scales only (template radii)
+REFINE_STAGES = (0.05, 0.02)
+
+
+def refine_with_icp(result: RegistrationResult, source: Any, template: Any) -> RegistrationResult:
+    """``result`` refined by ICP from its pose; named ``<method>+icp``, times added."""
+    from dataclasses import replace
+
+    fine = ICP(stages=REFINE_STAGES).register(source, template, init=result.T_template_source)
+    return replace(fine, method=f"{result.method}+icp", time_ms=result.time_ms + fine.time_ms)
+
+
 class MethodInfo(NamedTuple):
     name: str
     description: str
@@ -60,4 +72,5 @@ __all__ = [
     "check_cloud",
     "get_method",
     "list_methods",
+    "refine_with_icp",
 ]

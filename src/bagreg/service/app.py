@@ -270,16 +270,11 @@ def create_app(cfg: ServiceConfig) -> FastAPI:
         refine = str(data.get("refine", "none"))
 
         def work() -> dict:
-            from dataclasses import replace
-
-            from bagreg.methods import get_method
+            from bagreg.methods import get_method, refine_with_icp
 
             res = get_method(method).register(src, tmpl)
             if refine == "icp":
-                fine = get_method("icp", stages=(0.05, 0.02)).register(
-                    src, tmpl, init=res.T_template_source
-                )
-                res = replace(fine, method=f"{method}+icp", time_ms=res.time_ms + fine.time_ms)
+                res = refine_with_icp(res, src, tmpl)
             return res.to_json()
 
         out = await run(request, work)
