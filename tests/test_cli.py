@@ -3,7 +3,6 @@
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,10 +69,13 @@ def test_user_errors_are_one_line_and_exit_2(tmp_path, args, message):
 def test_demo_writes_its_results_and_protects_other_files(tmp_path):
     r = run("demo", "--out", str(tmp_path / "d"))
     assert r.returncode == 0, r.stderr
-    assert "rotation" in r.stdout and "T_bag_camera" in r.stdout
+    assert "pick 1" in r.stdout and "vs truth" in r.stdout
     report = json.loads((tmp_path / "d" / "result.json").read_text())
-    assert report["rotation_error_deg"] < 2.0 and report["position_error_mm"] < 10.0
+    assert report["frame"] == "base" and len(report["bags"]) >= 3
+    errs = report["demo"]["errors_vs_truth"]
+    assert all(e["position_mm"] < 20 and e["rotation_deg"] < 3 for e in errs)
     assert (tmp_path / "d" / "demo.png").stat().st_size > 10_000
+    assert b"plotly" in (tmp_path / "d" / "demo.html").read_bytes()[:2_000_000]
     assert run("demo", "--out", str(tmp_path / "d")).returncode == 0  # its own folder: rerun ok
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "demo.png").write_bytes(b"my picture")
@@ -82,11 +84,15 @@ def test_demo_writes_its_results_and_protects_other_files(tmp_path):
     assert (tmp_path / "mine" / "demo.png").read_bytes() == b"my picture"
 
 
-def test_demo_error_is_measured_not_assumed():
-    from bagreg.app.demo import demo_scene
-    from bagreg.methods import get_method
+def test_demo_errors_are_measured_against_the_truth():
+    from bagreg.app.demo import DEMO_SCENE, measure
+    from bagreg.app.locate import LocatedBag, LocateResult
+    from bagreg.data.scenes import render_scene
 
-    template, source, T_true = demo_scene(seed=3)
-    res = get_method("icp").register(source, template)  # without the downward-camera prior
-    assert err_r(res.T_template_source[:3, :3], T_true[:3, :3]) > 20.0
-    assert Path(__file__).exists()
+    scene = render_scene(0, DEMO_SCENE)
+    T = scene.T_base_world @ scene.bags[2].T_world_bag
+    off = T.copy()
+    off[0, 3] += 0.01  # 10 mm away from bag 2
+    bag = LocatedBag(0, off, off[:3, 3], -off[:3, 2], 0.9, 0.001, 100, "cement_25kg")
+    (e,) = measure(LocateResult("base", [bag], [], {}, []), scene)
+    assert e.truth_id == 2 and abs(e.position_mm - 10.0) < 1e-6 and e.rotation_deg < 1e-6

@@ -118,30 +118,37 @@ def register_cmd(
 
 @app.command("demo")
 def demo_cmd(
-    out: Annotated[Path, typer.Option(help="Folder for the picture and results.")] = Path(
+    out: Annotated[Path, typer.Option(help="Folder for the pictures and results.")] = Path(
         "bagreg-demo"
     ),
-    method: Annotated[str, typer.Option(help="Registration method.")] = "icp",
+    method: Annotated[str, typer.Option(help="Registration: icp, ransac, fgr, dcdnet.")] = "icp",
     seed: Annotated[int, typer.Option(help="Seed of the synthetic scene.")] = 0,
 ) -> None:
-    """Register an observed sack to its template on a built-in synthetic scene."""
+    """Locate the sacks of a built-in synthetic pallet scene; poses in the robot base frame."""
     from bagreg.app.demo import run_demo
-    from bagreg.geometry import transform_to_quaternion
 
     o = run_demo(out, method=method, seed=seed)
-    q, t = transform_to_quaternion(o.result.T_template_source)
-    typer.echo("bagreg demo: one 25 kg sack seen from 1.8 m, registered to its template")
-    typer.echo(f"  method            {o.result.method} ({o.result.time_ms:.0f} ms)")
+    r = o.result
     typer.echo(
-        f"  T_bag_camera      t = [{', '.join(f'{v:.4f}' for v in t)}] m, "
-        f"q_wxyz = [{', '.join(f'{v:.4f}' for v in q)}]"
+        f"bagreg demo: {len(o.scene.bags)} cement sacks on a pallet, a depth camera "
+        f"{o.scene.T_world_camera[2, 3]:.2f} m above; {len(r.bags)} located, "
+        f"{len(r.rejected)} rejected, {r.timing_ms['total']:.0f} ms"
     )
-    typer.echo(f"  fitness           {o.result.fitness:.3f}, rmse {o.result.rmse * 1000:.1f} mm")
-    typer.echo(
-        f"  error vs truth    rotation {o.rotation_error_deg:.2f} deg (up to the half-turn "
-        f"symmetry), position {o.position_error_mm:.1f} mm"
-    )
-    typer.echo(f"  wrote             {', '.join(str(f) for f in o.files)}")
+    for b, e in zip(r.bags, o.errors, strict=True):
+        body = r.to_json()["bags"][b.id]
+        typer.echo(
+            f"  pick {b.id + 1}: position [{', '.join(f'{v:.3f}' for v in body['position'])}]"
+            f" m, q_wxyz [{', '.join(f'{v:.3f}' for v in body['quaternion_wxyz'])}], "
+            f"confidence {b.confidence:.2f}"
+        )
+        typer.echo(
+            f"          grasp at [{', '.join(f'{v:.3f}' for v in b.grasp_point)}] m, "
+            f"approach [{', '.join(f'{v:.2f}' for v in b.approach)}]; vs truth: "
+            f"{e.position_mm:.1f} mm, {e.rotation_deg:.2f} deg"
+        )
+    for rj in r.rejected:
+        typer.echo(f"  rejected instance {rj.instance}: {rj.reason}")
+    typer.echo(f"  wrote {', '.join(str(f) for f in o.files)}")
 
 
 @app.command("preprocess")

@@ -1,11 +1,10 @@
-"""``bagreg demo``: register an observed sack to its template on a built-in synthetic scene.
+"""``bagreg demo``: the whole job on a built-in synthetic scene, measured against its truth.
 
-The scene is made here, so the demo needs no files: a 25 kg sack template (0.80 x 0.50 x
-0.12 m top surface), and what a camera 1.8 m above it sees: a different sampling of the top
-surface, partly hidden (a neighbouring bag covers one side), with 1.5 mm depth noise, in the
-camera frame at a known pose. Registration recovers that pose; the error is measured against
-the truth, up to the sack's half-turn symmetry. The only prior is that the camera looks
-down at the pallet; the bag's yaw, tilt and position are found by registration.
+A depth camera about 2 m above a pallet sees four 25 kg cement sacks (deformed, touching,
+one end of some hidden). The demo renders that frame, runs ``locate`` with the scene's
+hand-eye calibration, prints each sack's pose in the robot base frame in pick order with its
+grasp and confidence, compares them with the ground truth, and writes a picture, an
+interactive 3D view and the JSON result. No file, data set or network is needed.
 """
 
 from __future__ import annotations
@@ -16,49 +15,58 @@ from pathlib import Path
 
 import numpy as np
 
-from bagreg.data.bags import SACK_SYMMETRIES, SackShape, sample_sack_top
+from bagreg.app.locate import LocateConfig, LocateResult, locate, resolve_template
+from bagreg.data.bags import SACK_SYMMETRIES
+from bagreg.data.scenes import Scene, SceneConfig, render_scene
 from bagreg.errors import BagregError
-from bagreg.eval.metrics import err_t, symmetric_err_r
-from bagreg.geometry import euler_to_matrix, inverse, make_transform
-from bagreg.methods import RegistrationResult, get_method
+from bagreg.eval.metrics import object_symmetric_err_r
 
 MARKER = ".bagreg-demo"  # marks a folder as the demo's own output, safe to rewrite
+TEMPLATE = "cement_25kg"
+DEMO_SCENE = SceneConfig(
+    bags=(4, 4), second_layer_probability=0.0, deformation=0.5, templates=(TEMPLATE,)
+)
+
+
+@dataclass(frozen=True)
+class BagError:
+    """How far a located bag is from the nearest true bag: position (mm), rotation (degrees,
+    up to the sack's half-turn symmetry)."""
+
+    truth_id: int
+    position_mm: float
+    rotation_deg: float
 
 
 @dataclass(frozen=True)
 class DemoOutcome:
-    result: RegistrationResult
-    T_true: np.ndarray
-    rotation_error_deg: float
-    position_error_mm: float
+    result: LocateResult
+    errors: list[BagError]
+    scene: Scene
     files: tuple[Path, ...]
 
 
-def demo_scene(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(template ``(4000, 3)`` in the bag frame, observed source ``(N, 3)`` in the camera
-    frame, true ``T_template_source`` ``(4, 4)``)."""
-    rng = np.random.default_rng(seed)
-    shape = SackShape(0.80, 0.50, 0.12)
-    template = sample_sack_top(shape, 4000, rng)
-    seen = sample_sack_top(shape, 3000, rng)
-    seen = seen[seen[:, 0] < 0.25]  # the end beyond x = 0.25 m is hidden by a neighbour
-    seen = seen + rng.normal(0.0, 0.0015, seen.shape)
-    # The bag as the camera sees it: yawed 25 degrees, slightly tilted, 1.8 m below the lens.
-    T_camera_bag = make_transform(
-        euler_to_matrix(np.array([25.0, 3.0, 176.0]), "zyx"), np.array([0.12, -0.05, 1.8])
-    )
-    T_bag_camera = inverse(T_camera_bag)
-    source = seen @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3]
-    return template, source, T_bag_camera
+def measure(result: LocateResult, scene: Scene) -> list[BagError]:
+    """Each located bag against the nearest true bag (base frame)."""
+    truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
+    out = []
+    for b in result.bags:
+        d = [np.linalg.norm(b.T_frame_bag[:3, 3] - T[:3, 3]) for T in truths]
+        j = int(np.argmin(d))
+        rot = float(
+            object_symmetric_err_r(b.T_frame_bag[:3, :3], truths[j][:3, :3], SACK_SYMMETRIES)
+        )
+        out.append(BagError(j, float(d[j]) * 1000.0, rot))
+    return out
 
 
 def run_demo(out_dir: Path, method: str = "icp", seed: int = 0) -> DemoOutcome:
-    """Runs the demo, writes a picture, the clouds and a JSON report into ``out_dir``."""
-    from bagreg.eval.plots import plot_registration
-    from bagreg.io import write_ply
+    """Runs the demo and writes demo.png, demo.html, result.json and scene.ply into ``out_dir``."""
+    from bagreg.app.pictures import locate_html, plot_locate_png
+    from bagreg.io import depth_to_points, write_ply
 
     out_dir = Path(out_dir)
-    names = ("demo.png", "result.json", "source.ply", "template.ply")
+    names = ("demo.png", "demo.html", "result.json", "scene.ply")
     if out_dir.exists() and not (out_dir / MARKER).exists():
         clash = [n for n in names if (out_dir / n).exists()]
         if clash:
@@ -69,32 +77,24 @@ def run_demo(out_dir: Path, method: str = "icp", seed: int = 0) -> DemoOutcome:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / MARKER).touch()
 
-    template, source, T_true = demo_scene(seed)
-    # Prior: the camera looks straight down (its z axis along the bag's -z); yaw is unknown.
-    R0 = np.diag([1.0, -1.0, -1.0])
-    init = make_transform(R0, template.mean(axis=0) - R0 @ source.mean(axis=0))
-    result = get_method(method).register(source, template, init=init)
-    T = result.T_template_source
-    rot_err = float(symmetric_err_r(T[:3, :3], T_true[:3, :3], SACK_SYMMETRIES))
-    # The position that matters for grasping: where the bag-frame origin ends up.
-    pos_err = float(err_t(inverse(T)[:3, 3], inverse(T_true)[:3, 3])) * 1000.0
+    scene = render_scene(seed, DEMO_SCENE)
+    cloud = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    cloud = cloud[np.isfinite(cloud).all(axis=1)]
+    result = locate(cloud, TEMPLATE, scene.T_base_camera, LocateConfig(method=method))
+    errors = measure(result, scene)
 
-    files = [out_dir / n for n in names]
-    plot_registration(
-        source,
-        template,
-        T,
-        files[0],
-        title=f"{method}: rotation error {rot_err:.2f} deg, position error {pos_err:.1f} mm",
-    )
-    report = {
-        "result": result.to_json(),
-        "T_template_source_true": T_true.tolist(),
-        "rotation_error_deg": rot_err,
-        "position_error_mm": pos_err,
-        "scene": {"seed": seed, "template_points": len(template), "source_points": len(source)},
+    files = tuple(out_dir / n for n in names)
+    _, template, _ = resolve_template(TEMPLATE)
+    plot_locate_png(cloud, template, result, files[0], scene.T_base_camera)
+    locate_html(cloud, template, result, files[1], scene.T_base_camera)
+    body = result.to_json()
+    body["demo"] = {
+        "seed": seed,
+        "template": TEMPLATE,
+        "true_bags": len(scene.bags),
+        "errors_vs_truth": [e.__dict__ for e in errors],
+        "T_base_camera": scene.T_base_camera.tolist(),
     }
-    files[1].write_text(json.dumps(report, indent=2) + "\n")
-    write_ply(files[2], source, overwrite=True)
-    write_ply(files[3], template, overwrite=True)
-    return DemoOutcome(result, T_true, rot_err, pos_err, tuple(files))
+    files[2].write_text(json.dumps(body, indent=2) + "\n")
+    write_ply(files[3], cloud, overwrite=True)
+    return DemoOutcome(result, errors, scene, files)

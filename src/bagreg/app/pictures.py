@@ -1,0 +1,133 @@
+"""Pictures of a ``locate`` result: a PNG for reports and a self-contained interactive HTML."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bagreg.app.locate import LocateResult
+
+
+def _to_frame(points: np.ndarray, T_frame_camera: np.ndarray | None) -> np.ndarray:
+    if T_frame_camera is None:
+        return points
+    return points @ T_frame_camera[:3, :3].T + T_frame_camera[:3, 3]
+
+
+def plot_locate_png(
+    cloud_camera: np.ndarray,
+    template: np.ndarray,
+    result: LocateResult,
+    path: Path,
+    T_frame_camera: np.ndarray | None = None,
+    max_points: int = 80000,
+) -> Path:
+    """Top view of the scene (grey, by height), each located bag's template at its pose
+    (coloured, numbered in pick order) and its grasp point and approach arrow."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = _to_frame(cloud_camera, T_frame_camera)
+    if len(pts) > max_points:
+        pts = pts[np.random.default_rng(0).choice(len(pts), max_points, replace=False)]
+    up = 2 if result.frame == "base" else None
+    fig, ax = plt.subplots(figsize=(9, 7))
+    if up is not None:
+        ax.scatter(pts[:, 0], pts[:, 1], c=pts[:, 2], cmap="Greys", s=0.3, linewidths=0)
+    else:  # camera frame: x right, y down, depth along z
+        ax.scatter(pts[:, 0], pts[:, 1], c=-pts[:, 2], cmap="Greys", s=0.3, linewidths=0)
+        ax.invert_yaxis()
+    cmap = matplotlib.colormaps["tab10"]
+    for b in result.bags:
+        t = template @ b.T_frame_bag[:3, :3].T + b.T_frame_bag[:3, 3]
+        col = cmap(b.id % 10)
+        ax.scatter(t[:, 0], t[:, 1], s=0.8, color=col, alpha=0.5, linewidths=0)
+        g, a = b.grasp_point, b.approach
+        ax.annotate(
+            "",
+            xy=(g[0], g[1]),
+            xytext=(g[0] - 0.15 * a[0] - 0.001, g[1] - 0.15 * a[1]),
+            arrowprops={"arrowstyle": "->", "color": col, "lw": 2},
+        )
+        ax.plot(g[0], g[1], "o", color=col, markeredgecolor="k")
+        x_axis = b.T_frame_bag[:3, 0]
+        ax.plot([g[0], g[0] + 0.12 * x_axis[0]], [g[1], g[1] + 0.12 * x_axis[1]], "-", color=col)
+        ax.text(
+            g[0] + 0.02,
+            g[1] + 0.02,
+            f"{b.id + 1}: {b.confidence:.2f}",
+            color="k",
+            fontsize=9,
+            bbox={"facecolor": col, "alpha": 0.6, "pad": 1},
+        )
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x ({result.frame} frame, m)")
+    ax.set_ylabel(f"y ({result.frame} frame, m)")
+    ax.set_title(
+        f"{len(result.bags)} bag(s) located, {len(result.rejected)} rejected, "
+        f"{result.timing_ms.get('total', 0):.0f} ms (number = pick order: confidence)"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def locate_html(
+    cloud_camera: np.ndarray,
+    template: np.ndarray,
+    result: LocateResult,
+    path: Path,
+    T_frame_camera: np.ndarray | None = None,
+    max_points: int = 40000,
+) -> Path:
+    """A self-contained interactive 3D view (plotly, its script embedded: no network needed)."""
+    import plotly.graph_objects as go
+
+    pts = _to_frame(cloud_camera, T_frame_camera)
+    if len(pts) > max_points:
+        pts = pts[np.random.default_rng(0).choice(len(pts), max_points, replace=False)]
+    data = [
+        go.Scatter3d(
+            x=pts[:, 0],
+            y=pts[:, 1],
+            z=pts[:, 2],
+            mode="markers",
+            name="scene",
+            marker={"size": 1, "color": pts[:, 2], "colorscale": "Greys"},
+        )
+    ]
+    for b in result.bags:
+        t = template[::2] @ b.T_frame_bag[:3, :3].T + b.T_frame_bag[:3, 3]
+        data.append(
+            go.Scatter3d(
+                x=t[:, 0],
+                y=t[:, 1],
+                z=t[:, 2],
+                mode="markers",
+                name=f"bag {b.id + 1} ({b.confidence:.2f})",
+                marker={"size": 1.5},
+            )
+        )
+        g, a = b.grasp_point, b.approach
+        data.append(
+            go.Scatter3d(
+                x=[g[0] - 0.2 * a[0], g[0]],
+                y=[g[1] - 0.2 * a[1], g[1]],
+                z=[g[2] - 0.2 * a[2], g[2]],
+                mode="lines+markers",
+                name=f"grasp {b.id + 1}",
+                line={"width": 6},
+            )
+        )
+    fig = go.Figure(data=data)
+    fig.update_layout(
+        scene={"aspectmode": "data"},
+        title=f"bagreg locate: {len(result.bags)} bag(s) in the {result.frame} frame",
+        margin={"l": 0, "r": 0, "b": 0, "t": 40},
+    )
+    fig.write_html(str(path), include_plotlyjs=True, full_html=True)
+    return path
