@@ -30,12 +30,16 @@ DEMO_SCENE = SceneConfig(
 
 @dataclass(frozen=True)
 class BagError:
-    """How far a located bag is from the nearest true bag: position (mm), rotation (degrees,
-    up to the sack's half-turn symmetry)."""
+    """How far a located bag is from the nearest true bag: position (mm; and its horizontal
+    and vertical parts in the base frame), rotation (degrees, up to the sack's half-turn
+    symmetry). A deformed sack's true frame is that of the undeformed sack it was made from: an
+    under-filled sack's top lies lower, which shows as a vertical error of the fit."""
 
     truth_id: int
     position_mm: float
     rotation_deg: float
+    horizontal_mm: float = 0.0
+    vertical_mm: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -56,7 +60,12 @@ def measure(result: LocateResult, scene: Scene) -> list[BagError]:
         rot = float(
             object_symmetric_err_r(b.T_frame_bag[:3, :3], truths[j][:3, :3], SACK_SYMMETRIES)
         )
-        out.append(BagError(j, float(d[j]) * 1000.0, rot))
+        delta = (b.T_frame_bag[:3, 3] - truths[j][:3, 3]) * 1000.0
+        out.append(
+            BagError(
+                j, float(d[j]) * 1000.0, rot, float(np.linalg.norm(delta[:2])), float(delta[2])
+            )
+        )
     return out
 
 

@@ -69,11 +69,15 @@ class SceneConfig:
 
 
 class BagTruth(NamedTuple):
+    """A bag of a scene: its pose, layer, the pixels it shows and the pixels it would show
+    with nothing in front of it (``visible_points / footprint_pixels`` is its visible part)."""
+
     id: int
     template: str
     T_world_bag: np.ndarray
     layer: int
     visible_points: int
+    footprint_pixels: int = 0
 
 
 class Scene(NamedTuple):
@@ -207,7 +211,7 @@ def render_scene(
         d_flat[flat[nearer]] = zz[order][nearer]
         l_flat[flat[nearer]] = i
         c_flat[flat[nearer]] = cosang[order][nearer]
-        bags.append((i, name, T_wb, layer))
+        bags.append((i, name, T_wb, layer, int(np.unique(flat).size)))
 
     # Sensor effects.
     valid = np.isfinite(depth)
@@ -232,7 +236,10 @@ def render_scene(
     noisy = np.round(noisy / camera.quantisation) * camera.quantisation
     noisy[~np.isfinite(depth)] = np.nan
     T_base_world = make_transform(np.eye(3), -np.asarray(cfg.base_offset))
-    truths = [BagTruth(i, name, T, layer, int((label == i).sum())) for i, name, T, layer in bags]
+    truths = [
+        BagTruth(i, name, T, layer, int((label == i).sum()), foot)
+        for i, name, T, layer, foot in bags
+    ]
     return Scene(noisy, K, T_world_camera, T_base_world, truths)
 
 
@@ -257,6 +264,7 @@ def write_scene(scene: Scene, out_dir: Path, stem: str) -> list[Path]:
                 "template": b.template,
                 "layer": b.layer,
                 "visible_pixels": b.visible_points,
+                "footprint_pixels": b.footprint_pixels,
                 "T_camera_bag": (T_cw @ b.T_world_bag).tolist(),
                 "T_base_bag": (scene.T_base_world @ b.T_world_bag).tolist(),
             }

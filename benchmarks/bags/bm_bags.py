@@ -1,0 +1,137 @@
+"""Bag-positioning accuracy on synthetic scenes with ground truth.
+
+    .venv/bin/python benchmarks/bags/bm_bags.py [--scenes 200] [--methods icp,ransac,fgr]
+                                                [--out benchmarks/bags/results]
+
+For each scene of ``bagreg synth`` (seeds 0..N-1, default SceneConfig: 1-6 deformed sacks of
+one product, sometimes a second layer, a tilted camera 1.6-2.2 m up) and each registration
+method (then ICP), ``locate`` runs with the scene's hand-eye calibration, and every located
+bag is matched to the nearest true bag (within 5 cm). Reported per method:
+- position error (mm) and symmetry-aware rotation error (degrees) of matched bags, median,
+  95th percentile, and the fraction under 5 mm and 2 degrees;
+- detection recall over *visible* bags (at least half of the bag in view) and precision
+  over located bags; instances rejected;
+- confidently wrong poses: located (so above the confidence threshold) but more than 20 mm
+  or 10 degrees off, the number that must be zero;
+- time per scene by stage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+VISIBLE = 0.5  # a bag counts as visible when at least this fraction of it is in view
+MATCH_M = 0.05
+
+
+def run(method: str, scenes: int) -> dict:
+    from bagreg.app.demo import measure
+    from bagreg.app.locate import LocateConfig, locate
+    from bagreg.data.scenes import render_scene
+    from bagreg.io import depth_to_points
+
+    pos, rot, hor, ver, wrong, times = (
+        [],
+        [],
+        [],
+        [],
+        0,
+        {"preprocess": [], "register": [], "total": []},
+    )
+    visible = found_visible = located = matched = rejected = 0
+    for seed in range(scenes):
+        scene = render_scene(seed)
+        cloud = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+        cloud = cloud[np.isfinite(cloud).all(axis=1)]
+        t = time.perf_counter()
+        res = locate(
+            cloud, scene.bags[0].template, scene.T_base_camera, LocateConfig(method=method)
+        )
+        times["total"].append((time.perf_counter() - t) * 1000)
+        times["preprocess"].append(res.timing_ms.get("preprocess_total", float("nan")))
+        times["register"].append(res.timing_ms["register"])
+        errs = measure(res, scene)
+        located += len(res.bags)
+        rejected += len(res.rejected)
+        hit = set()
+        for e in errs:
+            if e.position_mm <= MATCH_M * 1000:
+                matched += 1
+                hit.add(e.truth_id)
+                pos.append(e.position_mm)
+                rot.append(e.rotation_deg)
+                hor.append(e.horizontal_mm)
+                ver.append(e.vertical_mm)
+            if e.position_mm > 20 or e.rotation_deg > 10:
+                wrong += 1
+        for b in scene.bags:
+            if b.footprint_pixels and b.visible_points / b.footprint_pixels >= VISIBLE:
+                visible += 1
+                found_visible += b.id in hit
+    p, r = np.array(pos), np.array(rot)
+    return {
+        "method": method,
+        "scenes": scenes,
+        "visible_bags": visible,
+        "recall_visible": found_visible / max(visible, 1),
+        "precision": matched / max(located, 1),
+        "located": located,
+        "rejected": rejected,
+        "confidently_wrong": wrong,
+        "position_mm_median": float(np.median(p)) if len(p) else None,
+        "position_mm_p95": float(np.percentile(p, 95)) if len(p) else None,
+        "rotation_deg_median": float(np.median(r)) if len(r) else None,
+        "rotation_deg_p95": float(np.percentile(r, 95)) if len(r) else None,
+        "within_5mm_2deg": float(np.mean((p < 5) & (r < 2))) if len(p) else None,
+        "time_ms_median": {k: statistics.median(v) for k, v in times.items()},
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=200)
+    ap.add_argument("--methods", default="icp,ransac,fgr")
+    ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    args = ap.parse_args()
+    rows = []
+    for m in args.methods.split(","):
+        rows.append(run(m, args.scenes))
+        print(json.dumps(rows[-1]), flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "scenes": args.scenes,
+        "visible_threshold": VISIBLE,
+        "match_distance_m": MATCH_M,
+    }
+    (args.out / "bm_bags.json").write_text(
+        json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n"
+    )
+    lines = [
+        f"# Bag positioning on {args.scenes} synthetic scenes ({meta['date']})",
+        "",
+        "| method (+ICP) | recall (visible) | precision | confidently wrong | pos. median / "
+        "p95 (mm) | rot. median / p95 (deg) | within 5 mm & 2 deg | ms/scene |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['method']} | {r['recall_visible']:.3f} | {r['precision']:.3f} | "
+            f"{r['confidently_wrong']} | {r['position_mm_median']:.1f} / "
+            f"{r['position_mm_p95']:.1f} | {r['rotation_deg_median']:.2f} / "
+            f"{r['rotation_deg_p95']:.2f} | {r['within_5mm_2deg']:.3f} | "
+            f"{r['time_ms_median']['total']:.0f} |"
+        )
+    (args.out / "bm_bags.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
