@@ -4,12 +4,14 @@ Endpoints: ``POST /v1/locate`` (body: a PLY/PCD/NPY/XYZ cloud or a depth PNG, as
 ``POST /v1/register`` (JSON with two clouds), ``GET /v1/templates``, ``GET /v1/methods``,
 ``GET /healthz``, ``GET /readyz``, and the OpenAPI schema at ``/openapi.json``.
 
-Work runs on one worker thread: on two cores, registrations in parallel only fight for the
-same cores (and Open3D and torch each use both), so requests queue and are served in order;
-the event loop stays free for health checks. Every response carries a request id (the
-client's ``X-Request-ID`` or a new one) and its timing, and each request is one JSON log line.
-Errors are JSON ``{"error": {"code", "message"}, "request_id"}``; a server error never shows
-a traceback.
+Work runs on ``workers`` threads (default one): on two cores, registrations in parallel
+only fight for the same cores (Open3D and torch each use both already), so requests queue and
+are served in order while the event loop stays free for health checks
+(benchmarks/results/bm_service.json compares one and two workers). A request that times out
+is answered 504 at once, but its work still finishes before the worker takes the next one.
+Every response carries a request id (the client's ``X-Request-ID`` or a new one) and its
+timing, and each request is one JSON log line. Errors are JSON
+``{"error": {"code", "message"}, "request_id"}``; a server error never shows a traceback.
 """
 
 from __future__ import annotations
@@ -58,9 +60,13 @@ class ServiceConfig:
     #: registration method of /v1/locate (icp, ransac, fgr, dcdnet) and its weights
     locate_method: str = "icp"
     weights: str | None = None
+    #: worker threads doing the registrations
+    workers: int = 1
 
     def __post_init__(self) -> None:
         loopback = self.host in ("localhost",) or _is_loopback(self.host)
+        if self.workers < 1:
+            raise BagregError(f"workers must be >= 1, got {self.workers}")
         if not loopback and not self.token:
             raise BagregError(
                 f"serving on {self.host} (not loopback) needs an API token: pass "
@@ -87,7 +93,9 @@ def create_app(cfg: ServiceConfig) -> FastAPI:
     from bagreg.io.poses import POSE_FORMATS, read_hand_eye
 
     hand_eyes = {k: read_hand_eye(v) for k, v in cfg.hand_eye.items()}  # fail at start-up
-    executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="bagreg")
+    executor = concurrent.futures.ThreadPoolExecutor(
+        max_workers=cfg.workers, thread_name_prefix="bagreg"
+    )
     state: dict[str, Any] = {"ready": False}
 
     @contextlib.asynccontextmanager
@@ -113,6 +121,8 @@ def create_app(cfg: ServiceConfig) -> FastAPI:
         rng = np.random.default_rng(0)
         pts = rng.normal(size=(500, 3)) * [0.3, 0.2, 0.05]
         get_method("icp").register(pts, pts)
+        if cfg.locate_method == "dcdnet":  # load the network now, not on the first request
+            get_method("dcdnet", weights=cfg.weights).register(pts, pts)
         state["ready"] = True
 
     @app.middleware("http")
