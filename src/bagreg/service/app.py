@@ -4,10 +4,10 @@ Endpoints: ``POST /v1/locate`` (body: a PLY/PCD/NPY/XYZ cloud or a depth PNG, as
 ``POST /v1/register`` (JSON with two clouds), ``GET /v1/templates``, ``GET /v1/methods``,
 ``GET /healthz``, ``GET /readyz``, and the OpenAPI schema at ``/openapi.json``.
 
-Work runs on ``workers`` threads (default one): on two cores, registrations in parallel
-only fight for the same cores (Open3D and torch each use both already), so requests queue and
-are served in order while the event loop stays free for health checks
-(benchmarks/results/bm_service.json compares one and two workers). A request that times out
+Work runs on ``workers`` threads (default two), off the event loop, which stays free for
+health checks. Measured with 8 clients on two cores (benchmarks/results/bm_service.json):
+one worker 2.6 requests/s, two 2.9 (Open3D and torch each use both cores already, so more
+threads mostly queue). A request that times out
 is answered 504 at once, but its work still finishes before the worker takes the next one.
 Every response carries a request id (the client's ``X-Request-ID`` or a new one) and its
 timing, and each request is one JSON log line. Errors are JSON
@@ -60,8 +60,8 @@ class ServiceConfig:
     #: registration method of /v1/locate (icp, ransac, fgr, dcdnet) and its weights
     locate_method: str = "icp"
     weights: str | None = None
-    #: worker threads doing the registrations
-    workers: int = 1
+    #: worker threads doing the registrations (2 measured best on two cores)
+    workers: int = 2
 
     def __post_init__(self) -> None:
         loopback = self.host in ("localhost",) or _is_loopback(self.host)

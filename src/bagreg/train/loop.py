@@ -147,6 +147,8 @@ def train(
             f"{cfg.optim.batch_size} per epoch, {world} process(es), device {dev}"
         )
 
+    env = environment()  # once: the code this process runs, not the checkout at save time
+
     def save_checkpoint(epoch_: int, batch_: int) -> None:
         if rank:
             return
@@ -162,7 +164,7 @@ def train(
                 "elapsed_s": elapsed0 + time.time() - t_start,
                 "config": to_dict(cfg),
                 "model_config": to_dict(model.cfg),
-                "env": environment(),
+                "env": env,
             },
             ckpt_path,
         )
@@ -278,7 +280,7 @@ def train(
                         "step": step,
                         "val": final.as_dict(),
                         "config": to_dict(cfg),
-                        "env": environment(),
+                        "env": env,
                     },
                 )
             row = {
