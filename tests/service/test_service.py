@@ -217,3 +217,28 @@ def test_non_loopback_needs_a_token():
         ServiceConfig(host="0.0.0.0")
     assert ServiceConfig(host="0.0.0.0", token="s3cret").token == "s3cret"
     assert write_ply is not None and depth_to_points is not None
+
+
+def test_token_is_required_when_configured():
+    port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bagreg.cli", "serve", "--port", str(port), "--token", "s3cret"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(240):
+            try:
+                if httpx.get(f"{base}/healthz", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.5)
+        r = httpx.get(f"{base}/v1/templates")
+        assert r.status_code == 401 and r.json()["error"]["code"] == "unauthorized"
+        ok = httpx.get(f"{base}/v1/templates", headers={"Authorization": "Bearer s3cret"})
+        assert ok.status_code == 200
+        assert httpx.get(f"{base}/healthz").status_code == 200  # probes need no token
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
