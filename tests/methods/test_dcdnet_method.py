@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,17 +15,7 @@ from bagreg.methods import get_method
 from bagreg.models.dcdnet import DCDNetAtt, DCDNetConfig, DCDNetOutput
 from bagreg.train.checkpoint import export_weights
 
-TINY = DCDNetConfig(
-    num_points=64,
-    k=8,
-    edge_channels=16,
-    emb_channels=32,
-    bottleneck_channels=64,
-    qk_channels=8,
-    attention_keys=16,
-    head_channels=(32,),
-    dynamic_layers=(),
-)
+TINY = replace(DCDNetConfig.preset("tiny"), dynamic_layers=())
 
 
 @pytest.fixture

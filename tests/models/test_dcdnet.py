@@ -9,17 +9,7 @@ from bagreg.geometry import euler_to_matrix
 from bagreg.models.dcdnet import DCDNetAtt, DCDNetConfig, count_parameters
 from bagreg.models.losses import LossConfig, aligned_source, dcdnet_loss
 
-TINY = DCDNetConfig(
-    num_points=64,
-    k=8,
-    edge_channels=16,
-    emb_channels=32,
-    bottleneck_channels=64,
-    qk_channels=8,
-    attention_keys=16,
-    head_channels=(32,),
-    dynamic_layers=(3,),
-)
+TINY = DCDNetConfig.preset("tiny")
 
 
 def _pair(B=2, N=64, seed=0):

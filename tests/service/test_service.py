@@ -22,6 +22,30 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _start_server(*args: str, ready: str = "/readyz") -> tuple[subprocess.Popen, str]:
+    """A ``bagreg serve`` process on a free loopback port, once ``ready`` answers 200."""
+    port = _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bagreg.cli", "serve", "--port", str(port), *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        try:
+            if httpx.get(f"{base}{ready}", timeout=2).status_code == 200:
+                return proc, base
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None:
+            raise RuntimeError(proc.stderr.read())
+        time.sleep(0.5)
+    proc.kill()
+    raise RuntimeError("the server did not become ready")
+
+
 @pytest.fixture(scope="module")
 def scene_files(tmp_path_factory):
     d = tmp_path_factory.mktemp("scene")
@@ -42,27 +66,7 @@ def server(tmp_path_factory, scene_files):
     cfg.write_text(
         f"max_body_mb: 8\ntimeout_s: 60\nhand_eye:\n  cell1: {scene_files[0] / 's_hand_eye.json'}\n"
     )
-    port = _free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bagreg.cli", "serve", "--port", str(port), "--config", str(cfg)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    base = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        try:
-            if httpx.get(f"{base}/readyz", timeout=2).status_code == 200:
-                break
-        except httpx.HTTPError:
-            pass
-        if proc.poll() is not None:
-            raise RuntimeError(proc.stderr.read())
-        time.sleep(0.5)
-    else:
-        proc.kill()
-        raise RuntimeError("the server did not become ready")
+    proc, base = _start_server("--config", str(cfg))
     yield base
     proc.terminate()
     proc.wait(timeout=20)
@@ -220,20 +224,8 @@ def test_non_loopback_needs_a_token():
 
 
 def test_token_is_required_when_configured():
-    port = _free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "bagreg.cli", "serve", "--port", str(port), "--token", "s3cret"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    base = f"http://127.0.0.1:{port}"
+    proc, base = _start_server("--token", "s3cret", ready="/healthz")
     try:
-        for _ in range(240):
-            try:
-                if httpx.get(f"{base}/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.5)
         r = httpx.get(f"{base}/v1/templates")
         assert r.status_code == 401 and r.json()["error"]["code"] == "unauthorized"
         ok = httpx.get(f"{base}/v1/templates", headers={"Authorization": "Bearer s3cret"})

@@ -9,10 +9,15 @@ import numpy as np
 from bagreg.app.locate import LocateResult
 
 
-def _to_frame(points: np.ndarray, T_frame_camera: np.ndarray | None) -> np.ndarray:
-    if T_frame_camera is None:
-        return points
-    return points @ T_frame_camera[:3, :3].T + T_frame_camera[:3, 3]
+def _scene_points(
+    points: np.ndarray, T_frame_camera: np.ndarray | None, max_points: int
+) -> np.ndarray:
+    """The scene in the result's frame, thinned (seeded) to at most ``max_points``."""
+    if T_frame_camera is not None:
+        points = points @ T_frame_camera[:3, :3].T + T_frame_camera[:3, 3]
+    if len(points) > max_points:
+        points = points[np.random.default_rng(0).choice(len(points), max_points, replace=False)]
+    return points
 
 
 def plot_locate_png(
@@ -30,9 +35,7 @@ def plot_locate_png(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pts = _to_frame(cloud_camera, T_frame_camera)
-    if len(pts) > max_points:
-        pts = pts[np.random.default_rng(0).choice(len(pts), max_points, replace=False)]
+    pts = _scene_points(cloud_camera, T_frame_camera, max_points)
     up = 2 if result.frame == "base" else None
     fig, ax = plt.subplots(figsize=(9, 7))
     if up is not None:
@@ -87,9 +90,7 @@ def locate_html(
     """A self-contained interactive 3D view (plotly, its script embedded: no network needed)."""
     import plotly.graph_objects as go
 
-    pts = _to_frame(cloud_camera, T_frame_camera)
-    if len(pts) > max_points:
-        pts = pts[np.random.default_rng(0).choice(len(pts), max_points, replace=False)]
+    pts = _scene_points(cloud_camera, T_frame_camera, max_points)
     data = [
         go.Scatter3d(
             x=pts[:, 0],

@@ -97,7 +97,9 @@ class DCDNetConfig:
         ``cpu``: the same architecture, narrower (PCFR 128-256-128), k=16, static xyz graphs
         and spatial attention over 128 landmarks per cloud; sized by measurement to train in
         hours on two CPU cores (benchmarks/bm_dcdnet.py: emb 256 trains at 6.7 pairs/s here,
-        emb 128 at 9.5)."""
+        emb 128 at 9.5).
+        ``tiny``: 64 points and a few thousand parameters, for tests and examples (trains in
+        seconds; not for real use)."""
         if name == "paper":
             return DCDNetConfig()
         if name == "cpu":
@@ -111,7 +113,19 @@ class DCDNetConfig:
                 head_channels=(256, 128),
                 dynamic_layers=(),
             )
-        raise ConfigError(f"unknown preset {name!r}; choose paper or cpu")
+        if name == "tiny":
+            return DCDNetConfig(
+                num_points=64,
+                k=8,
+                edge_channels=16,
+                emb_channels=32,
+                bottleneck_channels=64,
+                qk_channels=8,
+                attention_keys=16,
+                head_channels=(32,),
+                dynamic_layers=(3,),
+            )
+        raise ConfigError(f"unknown preset {name!r}; choose paper, cpu or tiny")
 
 
 class BranchFeatures(NamedTuple):
