@@ -14,7 +14,7 @@ data:
 optim:
   lr: 0.001
   batch_size: 16
-  epochs: 8
+  epochs: 12
   lr_step_epochs: 4
   lr_gamma: 0.3
 train_iterations: 2

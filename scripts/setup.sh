@@ -34,5 +34,24 @@ fi
 "$VENV/bin/python" -m pip install -q -e '.[dev]' 2>&1 | grep -v '^WARNING: Location' || true
 "$VENV/bin/python" -c "import bagreg, open3d, torch" \
   || { echo "setup: the installation is incomplete (see the pip output above)" >&2; exit 1; }
+# Go-ICP (optional baseline): py-goicp ships only as source and builds only with these exact
+# build tools, outside pip's build isolation. A failure here leaves the method unavailable
+# (`bagreg methods` says so, its tests skip), nothing else. BAGREG_GOICP=0 skips it.
+install_goicp() {
+  local log="$VENV/goicp-build.log"
+  "$VENV/bin/python" -m pip install "setuptools==80.10.2" "cython==3.0.12" \
+    "autowrap==0.22.11" >"$log" 2>&1 || return 1
+  "$VENV/bin/python" -m pip install --no-build-isolation "py-goicp==0.0.4" >>"$log" 2>&1 \
+    || return 1
+  "$VENV/bin/python" -c "import py_goicp"
+}
+if [ "${BAGREG_GOICP:-1}" != 0 ] && ! "$VENV/bin/python" -c "import py_goicp" 2>/dev/null; then
+  echo "setup: building py-goicp (Go-ICP, about a minute)"
+  if install_goicp; then
+    echo "setup: Go-ICP installed"
+  else
+    echo "setup: py-goicp did not build ($VENV/goicp-build.log); goicp stays unavailable" >&2
+  fi
+fi
 touch "$VENV/.installed"
 echo "setup: ready ($VENV)"

@@ -31,7 +31,7 @@ VISIBLE = 0.5  # a bag counts as visible when at least this fraction of it is in
 MATCH_M = 0.05
 
 
-def run(method: str, scenes: int) -> dict:
+def run(method: str, scenes: int, split: bool = True) -> dict:
     from bagreg.app.demo import measure
     from bagreg.app.locate import LocateConfig, locate
     from bagreg.data.scenes import render_scene
@@ -52,7 +52,10 @@ def run(method: str, scenes: int) -> dict:
         cloud = cloud[np.isfinite(cloud).all(axis=1)]
         t = time.perf_counter()
         res = locate(
-            cloud, scene.bags[0].template, scene.T_base_camera, LocateConfig(method=method)
+            cloud,
+            scene.bags[0].template,
+            scene.T_base_camera,
+            LocateConfig(method=method, split=split),
         )
         times["total"].append((time.perf_counter() - t) * 1000)
         times["preprocess"].append(res.timing_ms.get("preprocess_total", float("nan")))
@@ -78,6 +81,7 @@ def run(method: str, scenes: int) -> dict:
     p, r = np.array(pos), np.array(rot)
     return {
         "method": method,
+        "split": split,
         "scenes": scenes,
         "visible_bags": visible,
         "recall_visible": found_visible / max(visible, 1),
@@ -99,10 +103,16 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=200)
     ap.add_argument("--methods", default="icp,ransac,fgr")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    ap.add_argument(
+        "--compare-split",
+        action="store_true",
+        help="also run each method without splitting touching bags",
+    )
     args = ap.parse_args()
     rows = []
     for m in args.methods.split(","):
-        rows.append(run(m, args.scenes))
+        for split in (True, False) if args.compare_split else (True,):
+            rows.append(run(m, args.scenes, split))
         print(json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     meta = {
@@ -123,7 +133,8 @@ def main() -> None:
     ]
     for r in rows:
         lines.append(
-            f"| {r['method']} | {r['recall_visible']:.3f} | {r['precision']:.3f} | "
+            f"| {r['method']}{'' if r['split'] else ' (no split)'} | "
+            f"{r['recall_visible']:.3f} | {r['precision']:.3f} | "
             f"{r['confidently_wrong']} | {r['position_mm_median']:.1f} / "
             f"{r['position_mm_p95']:.1f} | {r['rotation_deg_median']:.2f} / "
             f"{r['rotation_deg_p95']:.2f} | {r['within_5mm_2deg']:.3f} | "

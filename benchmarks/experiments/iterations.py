@@ -22,8 +22,23 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=7)
     ap.add_argument("--limit", type=int, default=1000)
     ap.add_argument("--out", type=Path, required=True)
-    args = ap.parse_args()
+    a = ap.parse_args()
+    print(run_iterations(a.weights, a.protocol, a.split, a.iterations, a.limit, a.out))
 
+
+def run_iterations(
+    weights: Path, protocol: str, split: str, iterations: int, limit: int, out: Path
+) -> str:
+    """Evaluates ``weights`` after 1..``iterations`` iterations; writes ``iterations.json``,
+    ``iterations.md`` and ``iterations.png`` into ``out``; returns the Markdown table."""
+    args = argparse.Namespace(
+        weights=Path(weights),
+        protocol=protocol,
+        split=split,
+        iterations=iterations,
+        limit=limit,
+        out=Path(out),
+    )
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,7 +99,8 @@ def main() -> None:
     axes[1].set_title("translation (Table 4 / Fig. 7)")
     fig.tight_layout()
     fig.savefig(args.out / "iterations.png", dpi=110)
-    print("\n".join(lines))
+    plt.close(fig)
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

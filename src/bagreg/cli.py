@@ -59,7 +59,11 @@ def methods_cmd(
         return
     width = max(len(r.name) for r in rows)
     for r in rows:
-        state = "usable" if r.available else f"unavailable: {r.reason}"
+        state = (
+            ("usable" if r.reason == "ok" else f"usable ({r.reason})")
+            if r.available
+            else (f"unavailable: {r.reason}")
+        )
         typer.echo(f"{r.name:<{width}}  {state:<10}  {r.description}")
 
 
@@ -114,6 +118,8 @@ def register_cmd(
     typer.echo(f"fitness     {result.fitness:.3f} (within {result.inlier_distance:.4g})")
     typer.echo(f"rmse        {result.rmse:.6g}")
     typer.echo(f"time        {result.time_ms:.1f} ms")
+    if result.warning:
+        typer.echo(f"warning: {result.warning}", err=True)
 
 
 @app.command("demo")
@@ -234,6 +240,26 @@ def train_cmd(
     typer.echo(f"run folder: {run}")
 
 
+def _weights_options(specs: list[str]) -> dict[str, dict[str, str]]:
+    """``["dcp=w.pt", "d.pt"]`` -> ``{"dcp": {"weights": "w.pt"}, "dcdnet": {...}}``."""
+    from bagreg.methods import METHODS, LearnedMethod
+
+    options: dict[str, dict[str, str]] = {}
+    for spec in specs:
+        name, sep, path = spec.partition("=")
+        if not sep:
+            name, path = "dcdnet", spec
+        cls = METHODS.get(name)
+        if cls is None or not issubclass(cls, LearnedMethod):
+            learned = [n for n, c in METHODS.items() if issubclass(c, LearnedMethod)]
+            raise BagregError(
+                f"--weights {spec}: {name!r} is not a learned method; use METHOD=FILE with "
+                f"one of {', '.join(learned)}"
+            )
+        options[name] = {"weights": path}
+    return options
+
+
 @app.command("bench")
 def bench_cmd(
     protocol: Annotated[str, typer.Option(help="Pair protocol: clean, noise, partial, crop, ...")],
@@ -243,7 +269,13 @@ def bench_cmd(
     ] = "paper",
     limit: Annotated[int | None, typer.Option(min=1, help="Only the first N test pairs.")] = None,
     out: Annotated[Path | None, typer.Option(help="Results folder.")] = None,
-    weights: Annotated[Path | None, typer.Option(help="Weights for dcdnet.")] = None,
+    weights: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Weights of a learned method: METHOD=FILE (repeat for several); a bare FILE "
+            "is for dcdnet. Without it, each method's shipped weights."
+        ),
+    ] = None,
     data_root: Annotated[Path | None, typer.Option(help="Data root (else BAGREG_DATA).")] = None,
 ) -> None:
     """Run methods on the same deterministic test pairs; write per-pair CSVs and a summary."""
@@ -251,7 +283,7 @@ def bench_cmd(
 
     names = [m.strip() for m in methods.split(",") if m.strip()]
     out = out or Path("bench") / f"{protocol}_{split}"
-    options = {"dcdnet": {"weights": str(weights)}} if weights is not None else {}
+    options = _weights_options(weights or [])
     run_benchmark(
         protocol,
         names,

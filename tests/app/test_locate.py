@@ -106,3 +106,57 @@ def test_cli_synth_and_locate(tmp_path):
         timeout=300,
     )
     assert r.returncode == 2 and "potatoes" in r.stderr
+
+
+def _slab(x0, y0, z0, w=0.8, d=0.5, h=0.12, n=3000, seed=0):
+    """The top and sides of a box lying on the plane z = 0, as a camera above sees it."""
+    g = np.random.default_rng(seed)
+    top = np.c_[g.uniform(x0, x0 + w, n), g.uniform(y0, y0 + d, n), np.full(n, z0 + h)]
+    side = np.c_[g.uniform(x0, x0 + w, n // 4), np.full(n // 4, y0), g.uniform(z0, z0 + h, n // 4)]
+    return np.vstack([top, side])
+
+
+def test_split_touching_bags_side_by_side_and_in_layers():
+    from bagreg.app.locate import footprint_area, split_touching
+
+    up = np.array([0.0, 0.0, 1.0])
+    area, height = footprint_area(_slab(0, 0, 0)[:, :2]), 0.12
+
+    def parts(points):
+        return split_touching(points, up, 0.0, area, height, 1.5, 0)
+
+    one = _slab(0, 0, 0)
+    assert len(parts(one)) == 1  # a single bag stays whole
+    two = np.vstack([_slab(0, 0, 0), _slab(0, 0.5, 0, seed=1)])
+    masks = parts(two)
+    assert len(masks) == 2
+    for m in masks:  # each part is one bag: its points on one side of the seam at y = 0.5
+        y = two[m, 1]
+        assert (y <= 0.5).mean() > 0.95 or (y >= 0.5).mean() > 0.95
+    # a bag lying across two others whose ends show: the top one, then each exposed end
+    layered = np.vstack([_slab(-0.3, 0, 0, w=1.4, d=1.0), _slab(0, 0.25, 0.12, seed=2)])
+    masks = parts(layered)
+    top = max(masks, key=lambda m: layered[m, 2].mean())
+    assert layered[top, 2].min() >= 0.12 - 1e-9 and top.sum() >= 3000
+    assert len(masks) >= 2
+
+
+def test_locate_finds_touching_sacks_that_form_one_cluster():
+    """Scene 3 of the default generator: three sacks on top of a layer whose tops show,
+    clustered together. Splitting finds all six visible sacks, none of them wrong."""
+    from bagreg.app.demo import measure
+    from bagreg.app.locate import LocateConfig
+
+    scene = render_scene(3)
+    visible = {
+        b.id
+        for b in scene.bags
+        if b.footprint_pixels and b.visible_points / b.footprint_pixels > 0.5
+    }
+    template = scene.bags[0].template
+    whole = locate(_cloud(scene), template, scene.T_base_camera, LocateConfig(split=False))
+    res = locate(_cloud(scene), template, scene.T_base_camera)
+    errs = measure(res, scene)
+    assert len(visible) == 6 and len(whole.bags) < len(res.bags) == 6
+    assert {e.truth_id for e in errs} == visible
+    assert all(e.position_mm < 20 and e.rotation_deg < 10 for e in errs)

@@ -51,14 +51,14 @@ def test_units_round_trip_with_a_perfect_network(rng, monkeypatch):
     # in the normalised frame the true pose is R, (t + R c - c) / s
     Tn = T.copy()
     Tn[:3, 3] = (T[:3, 3] + T[:3, :3] @ c - c) / s
-    monkeypatch.setattr(learned, "_load", lambda path, device: _Oracle(Tn))
+    monkeypatch.setattr(learned, "_load", lambda path, device, model_type: _Oracle(Tn))
     res = get_method("dcdnet", weights="unused").register(src, tmpl)
     np.testing.assert_allclose(res.T_template_source, T, atol=1e-5)
     init = make_transform(euler_to_matrix(np.array([5.0, 0.0, 0.0])), np.zeros(3))
     # with an initial guess the network sees the pre-moved source and the result composes
     Tn2 = T @ inverse(init)
     Tn2[:3, 3] = (Tn2[:3, 3] + Tn2[:3, :3] @ c - c) / s
-    monkeypatch.setattr(learned, "_load", lambda path, device: _Oracle(Tn2))
+    monkeypatch.setattr(learned, "_load", lambda path, device, model_type: _Oracle(Tn2))
     res2 = get_method("dcdnet", weights="unused").register(src, tmpl, init=init)
     np.testing.assert_allclose(res2.T_template_source, T, atol=1e-5)
 
@@ -78,7 +78,7 @@ def test_bad_weights_and_iterations(tmp_path, rng):
     with pytest.raises(BagregError, match=r"junk\.pt"):
         get_method("dcdnet", weights=str(tmp_path / "junk.pt")).register(src, tmpl)
     with pytest.raises(BagregError, match="iterations"):
-        get_method("dcdnet", iterations=0)
+        get_method("dcdnet", iterations=-1)
 
 
 def test_cli_register_with_dcdnet(tmp_path, rng, weights):

@@ -30,3 +30,20 @@ def test_ransac_is_repeatable(modelnet_test):
     a = get_method("ransac", seed=3).register(src, tmpl).T_template_source
     b = get_method("ransac", seed=3).register(src, tmpl).T_template_source
     np.testing.assert_array_equal(a, b)
+
+
+def test_goicp_recovers_a_large_rotation_globally(modelnet_test):
+    from bagreg.methods import METHODS
+
+    ok, why = METHODS["goicp"].availability()
+    if not ok:
+        pytest.skip(f"Go-ICP is not installed here: {why}")
+    tmpl = modelnet_test.points[0].astype(np.float64)
+    T = make_transform(
+        axis_angle_to_matrix(np.radians(120.0) * np.array([0.0, 0.6, 0.8])),
+        np.array([0.3, -0.2, 0.1]),
+    )
+    src = apply(inverse(T), tmpl)[np.random.default_rng(1).permutation(1024)]
+    res = get_method("goicp", data_points=200).register(src, tmpl)  # about 5 s here
+    assert err_r(res.T_template_source[:3, :3], T[:3, :3]) < 0.1
+    assert np.linalg.norm(res.T_template_source[:3, 3] - T[:3, 3]) < 1e-3

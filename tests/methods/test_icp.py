@@ -88,3 +88,5 @@ def test_collinear_source_does_not_give_nan(rng):
     line = np.c_[np.linspace(0, 1, 50), np.zeros(50), np.zeros(50)]
     res = get_method("icp").register(line, _blob(rng))
     assert np.isfinite(res.T_template_source).all()
+    assert "source is collinear" in res.warning and res.to_json()["warning"] == res.warning
+    assert get_method("icp").register(_blob(rng), _blob(rng)).warning == ""

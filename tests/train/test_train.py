@@ -1,11 +1,13 @@
 """Training: checkpoint round trip, distributed equivalence, bad configs and weights."""
 
 import csv
+import json
 import os
 import socket
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -56,6 +58,9 @@ def test_checkpoint_resume_gives_identical_next_steps(tmp_path, modelnet_train):
     ckpt = first / "checkpoint.pt"
     blob = safe_load(ckpt)
     assert blob["step"] == 2 and blob["config"]["name"] == "resumed" and "git" in blob["env"]
+    # a run stopped by its step limit validates first, so it leaves weights and a val row
+    assert (first / "best.pt").is_file()
+    assert (first / "val_log.csv").read_text().splitlines()[1].split(",")[:2] == ["0.001", "2"]
     train(tiny_config(tmp_path, "resumed", max_steps=4), resume=ckpt, quiet=True)
     a, b = losses(straight), losses(first)
     assert sorted(b) == [1, 2, 3, 4]
@@ -109,7 +114,9 @@ def test_two_processes_equal_one_with_the_same_global_batch(tmp_path, modelnet_t
         ({"nope": 1}, "unknown key"),
         ({"model": {"k": 5000}}, "k=5000"),
         ({"model": {"widths": 3}}, "unknown key"),
-        ({"eval_iterations": 0}, "iterations"),
+        ({"eval_iterations": -1}, "iterations"),
+        ({"model_type": "pointnet2"}, "unknown model"),
+        ({"model_type": "dcp", "model": {"attention": "S"}}, "unknown key"),
         ({"loss": {"discount": 2.0}}, "discount"),
     ],
 )
@@ -138,3 +145,39 @@ def test_weights_files_round_trip_and_mismatches(tmp_path):
         load_weights(tmp_path / "foreign.pt")
     with pytest.raises(BagregError, match="no such"):
         load_weights(tmp_path / "missing.pt")
+
+
+@pytest.mark.parametrize("model_type", ["pointnetlk", "fmr", "dcp", "deepgmr"])
+def test_every_baseline_trains_with_the_same_loop(tmp_path, modelnet_train, model_type):
+    """`bagreg train` with model_type: one epoch on 8 shapes, validation, best.pt that the
+    registration method loads."""
+    from bagreg.methods import get_method
+    from bagreg.train.loop import train
+
+    cfg = from_dict(
+        TrainConfig,
+        {
+            "name": model_type,
+            "out_root": str(tmp_path),
+            "model_type": model_type,
+            "preset": "tiny",
+            "data": {
+                "protocol": "noise",
+                "protocol_overrides": {"num_points": 64},
+                "train_limit": 8,
+                "val_limit": 4,
+            },
+            "optim": {"batch_size": 4, "epochs": 1},
+            "bf16": False,
+            "threads": 1,
+        },
+    )
+    run = train(cfg, quiet=True)
+    assert (run / "best.pt").is_file() and (run / "val_log.csv").is_file()
+    written = json.loads((run / "config.json").read_text())
+    assert written["model_type"] == model_type and written["eval_iterations"] >= 1
+    loaded = load_weights(run / "best.pt", model_type=model_type)
+    assert loaded.cfg.num_points == 64
+    p = np.random.default_rng(0).normal(size=(100, 3))
+    res = get_method(model_type, weights=str(run / "best.pt")).register(p, p)
+    assert np.isfinite(res.T_template_source).all()

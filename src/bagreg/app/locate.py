@@ -48,6 +48,11 @@ class LocateConfig:
     tool_yaw_deg: float = 0.0
     #: points sampled on a named template
     template_points: int = 4096
+    #: split instances that hold several touching bags (side by side, or one on others)
+    split: bool = True
+    #: an instance whose footprint on the support plane is this many times the template's
+    #: (or more) is taken for touching bags and split into round(ratio) parts
+    split_ratio: float = 1.5
 
 
 class LocatedBag(NamedTuple):
@@ -155,6 +160,132 @@ def _prior(points: np.ndarray, plane_normal: np.ndarray, template: np.ndarray) -
     return guesses
 
 
+def _plane_coords(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` coordinates of ``points`` in a basis of the plane with ``normal``."""
+    n = normal / np.linalg.norm(normal)
+    a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    return np.stack([points @ a, points @ np.cross(n, a)], axis=1)
+
+
+def footprint_area(xy: np.ndarray, cell: float = 0.02) -> float:
+    """Area (m^2) of the ``cell``-sized squares that 2-D points ``(N, 2)`` occupy."""
+    if len(xy) == 0:
+        return 0.0
+    return len(np.unique(np.floor(xy / cell).astype(np.int64), axis=0)) * cell * cell
+
+
+def kmeans(xy: np.ndarray, k: int, seed: int, rounds: int = 25) -> np.ndarray:
+    """Labels ``(N,)`` of ``k`` clusters of 2-D points (Lloyd's, k-means++ seeding)."""
+    rng = np.random.default_rng(seed)
+    centres = [xy[rng.integers(len(xy))]]
+    for _ in range(1, k):
+        d2 = np.min([((xy - c) ** 2).sum(1) for c in centres], axis=0)
+        centres.append(xy[rng.choice(len(xy), p=d2 / d2.sum())])
+    c = np.array(centres)
+    labels = np.zeros(len(xy), dtype=np.int64)
+    for _ in range(rounds):
+        labels = ((xy[:, None] - c[None]) ** 2).sum(-1).argmin(1)
+        new = np.array([xy[labels == j].mean(0) if (labels == j).any() else c[j] for j in range(k)])
+        if np.allclose(new, c):
+            break
+        c = new
+    return labels
+
+
+def split_touching(
+    points: np.ndarray,
+    normal: np.ndarray,
+    plane_offset: float,
+    template_area: float,
+    template_height: float,
+    ratio: float,
+    seed: int,
+) -> list[np.ndarray]:
+    """Boolean masks over an instance's points ``(N, 3)``, one per bag it seems to hold.
+
+    - Layers: when the instance rises more than 1.6 template heights above the support
+      plane (a bag on top of others whose tops show), the points within 0.75 template
+      heights of its top are one part and the rest, split into connected pieces, others.
+    - Side by side: a part whose footprint on the plane is ``ratio`` times the template's or
+      more is split into round(footprint / template) parts by k-means on the plane (touching
+      sacks split along their seam).
+    One mask (all points) when neither applies.
+    """
+    from bagreg.preprocess.cluster import euclidean_cluster_labels
+
+    n = normal / np.linalg.norm(normal)
+    h = points @ n + plane_offset  # height above the support plane
+    layers = [np.ones(len(points), dtype=bool)]
+    xy = _plane_coords(points, n)
+    if h.max() > 1.6 * template_height:
+        top = h >= h.max() - 0.75 * template_height
+        # the top bag's own sides lie under its footprint (within a cell): they stay with it
+        cell = 0.03
+        top_cells = {tuple(c) for c in np.floor(xy[top] / cell).astype(np.int64)}
+        cells = np.floor(xy / cell).astype(np.int64)
+        near = np.array(
+            [
+                any((c[0] + a, c[1] + b) in top_cells for a in (-1, 0, 1) for b in (-1, 0, 1))
+                for c in cells
+            ]
+        )
+        top |= near
+        layers = [top]
+        rest = np.flatnonzero(~top)
+        if len(rest) >= 3:
+            lab = euclidean_cluster_labels(points[rest], 0.03)
+            for j in range(int(lab.max()) + 1):
+                m = np.zeros(len(points), dtype=bool)
+                m[rest[lab == j]] = True
+                if footprint_area(xy[m]) >= 0.25 * template_area:
+                    layers.append(m)
+                else:  # too small to be a bag worth fitting: leave it with the top one
+                    layers[0] |= m
+    out = []
+    for j, layer in enumerate(layers):
+        r = footprint_area(xy[layer]) / max(template_area, 1e-9)
+        if r < ratio:
+            out.append(layer)
+            continue
+        k = int(min(8, max(2, round(r))))
+        idx = np.flatnonzero(layer)
+        labels = _split_footprint(xy[idx], h[idx], k, template_height, seed + j)
+        if labels is None:  # no seam between the parts: one big object, not touching bags
+            out.append(layer)
+            continue
+        for c in range(k):
+            m = np.zeros(len(points), dtype=bool)
+            m[idx[labels == c]] = True
+            out.append(m)
+    return [m for m in out if m.sum() >= 3]
+
+
+def _split_footprint(
+    xy: np.ndarray, h: np.ndarray, k: int, template_height: float, seed: int, cell: float = 0.02
+) -> np.ndarray | None:
+    """Labels ``(N,)`` of ``k`` parts of a footprint, or ``None`` when the split is not
+    supported by the surface: touching filled sacks meet in a valley (their seams sag), so
+    the points along the boundary between two parts must lie clearly lower than the parts'
+    crowns. k-means runs on the occupied cells, so dense sides do not pull the boundary."""
+    cells, inverse_ = np.unique(np.floor(xy / cell).astype(np.int64), axis=0, return_inverse=True)
+    inverse_ = inverse_.reshape(-1)
+    centres = (cells + 0.5) * cell
+    cl = kmeans(centres, k, seed)
+    labels = cl[inverse_]
+    # distance of each point to its own and to the nearest other part centre
+    c = np.array([centres[cl == j].mean(0) if (cl == j).any() else centres[0] for j in range(k)])
+    d = np.sqrt(((xy[:, None] - c[None]) ** 2).sum(-1))  # (N, k)
+    srt = np.sort(d, axis=1)
+    boundary = (srt[:, 1] - srt[:, 0]) < 2 * cell
+    if boundary.sum() < 3:
+        return None
+    crowns = [np.percentile(h[labels == j], 90) for j in range(k) if (labels == j).sum() >= 3]
+    if np.median(h[boundary]) > min(crowns) - 0.25 * template_height:
+        return None
+    return labels
+
+
 def _full_resolution(
     raw: np.ndarray, processed: np.ndarray, labels: np.ndarray, voxel: float
 ) -> list[np.ndarray]:
@@ -239,34 +370,64 @@ def locate(
     from scipy.spatial import cKDTree
 
     tree = cKDTree(tmpl)
+    tmpl_area = footprint_area(tmpl[:, :2])
+    tmpl_height = float(np.ptp(tmpl[:, 2]))
     located, rejected = [], []
-    for i, inst in enumerate(seg.instances):
-        obs = full[i] if i < len(full) and len(full[i]) >= len(inst.points) else inst.points
-        if len(obs) > 8000:  # ICP cost grows with points; 8000 on a sack is plenty
-            obs = obs[np.random.default_rng(i).choice(len(obs), 8000, replace=False)]
-        best = None
-        inits = [inverse(g) for g in _prior(inst.points, seg.plane.normal, tmpl)]
+
+    def coarse_fit(obs: np.ndarray, prior_pts: np.ndarray, seed: int) -> np.ndarray:
+        """The best of the hypotheses for one bag, fitted on a subsample."""
+        inits = [inverse(g) for g in _prior(prior_pts, seg.plane.normal, tmpl)]
         if glob is not None:
             init = inits[0] if cfg.method == "dcdnet" else None
             inits = [glob.register(obs, tmpl, init=init).T_template_source]
-        # coarse fits of every hypothesis on a subsample; the best is refined on all points
-        sub = (
-            obs
-            if len(obs) <= 1500
-            else obs[np.random.default_rng(i).choice(len(obs), 1500, replace=False)]
-        )
+        rng = np.random.default_rng(seed)
+        sub = obs if len(obs) <= 1500 else obs[rng.choice(len(obs), 1500, replace=False)]
         coarse = [fitter.fit(sub, init, (0.15, 0.05)) for init in inits]
         scores = [
             float((tree.query(sub @ T[:3, :3].T + T[:3, 3])[0] <= cfg.inlier_distance).mean())
             for T in coarse
         ]
-        T = fitter.fit(obs, coarse[int(np.argmax(scores))], (0.02,))
+        return coarse[int(np.argmax(scores))]
+
+    parts = []  # (instance, observed points, T_bag_camera)
+    for i, inst in enumerate(seg.instances):
+        obs = full[i] if i < len(full) and len(full[i]) >= len(inst.points) else inst.points
+        if len(obs) > 8000:  # ICP cost grows with points; 8000 on a sack is plenty
+            obs = obs[np.random.default_rng(i).choice(len(obs), 8000, replace=False)]
+        masks = [np.ones(len(inst.points), dtype=bool)]
+        if cfg.split:
+            masks = split_touching(
+                inst.points,
+                seg.plane.normal,
+                seg.plane.offset,
+                tmpl_area,
+                tmpl_height,
+                cfg.split_ratio,
+                i,
+            )
+        if len(masks) == 1:
+            parts.append((i, obs, coarse_fit(obs, inst.points, i)))
+            continue
+        # touching bags: each part gets its own fit, then every point goes to the bag whose
+        # fitted template explains it best, and the fits are redone on those points
+        _, near = cKDTree(inst.points).query(obs)
+        fits = []
+        for j, m in enumerate(masks):
+            part_obs = obs[m[near]]
+            if len(part_obs) >= 3:
+                fits.append(coarse_fit(part_obs, inst.points[m], 100 * i + j))
+        dist = np.stack([tree.query(obs @ T[:3, :3].T + T[:3, 3])[0] for T in fits])
+        owner = dist.argmin(axis=0)
+        for j, T in enumerate(fits):
+            if (owner == j).sum() >= 3:
+                parts.append((i, obs[owner == j], T))
+
+    for i, obs, T in parts:
+        T = fitter.fit(obs, T, (0.02,))
         d, _ = tree.query(obs @ T[:3, :3].T + T[:3, 3])
         inl = d <= cfg.inlier_distance
         rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
-        best = (T, float(inl.mean()), rmse)
-        assert best is not None
-        T_bag_camera, conf, rmse = best
+        T_bag_camera, conf = T, float(inl.mean())
         moved = obs @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]
         dcov, _ = cKDTree(moved).query(tmpl, distance_upper_bound=2 * cfg.inlier_distance)
         coverage = float(np.isfinite(dcov).mean())
@@ -294,6 +455,19 @@ def locate(
             continue
         T_camera_bag = inverse(T_bag_camera)
         located.append((i, T_camera_bag, conf, rmse, len(obs)))
+    # one bag found twice (two parts of a split instance that settled on the same sack):
+    # keep the better-supported fit
+    keep: list[tuple] = []
+    for cand in sorted(located, key=lambda c: -c[2] * c[4]):
+        if all(
+            np.linalg.norm(cand[1][:3, 3] - k[1][:3, 3]) > 0.3 * np.sqrt(tmpl_area) for k in keep
+        ):
+            keep.append(cand)
+        else:
+            rejected.append(
+                Rejected(cand[0], cand[4], cand[2], "a second fit of a bag already located")
+            )
+    located = keep
     t2 = time.perf_counter()
 
     frame = "camera" if T_base_camera is None else "base"

@@ -90,9 +90,12 @@ def run_benchmark(
     options: dict[str, dict[str, Any]] | None = None,
     data_root: str | None = None,
     progress: bool = True,
+    limits: dict[str, int] | None = None,
 ) -> dict[str, MetricSummary]:
     """Runs ``methods`` on pairs ``0..limit-1`` of the test part of ``split`` under ``protocol``;
-    returns each method's summary and writes the files described in the module docstring."""
+    returns each method's summary and writes the files described in the module docstring.
+    ``limits`` caps the pairs of single method specs (a slow method on the first 100 only);
+    each summary's ``n`` says how many pairs it averages."""
     specs = [(m, *parse_method(m)) for m in methods]
     proto = get_protocol(protocol)
     shapes, _ = split_shapes(split, "test", data_root)
@@ -113,13 +116,14 @@ def run_benchmark(
     for spec, name, refine in specs:
         method = get_method(name, **options.get(name, {}))
         csv_path = out_dir / f"pairs_{spec.replace('+', '_')}.csv"
+        n_m = min(n, (limits or {}).get(spec, n))
         done = _done(csv_path)
-        todo = [i for i in range(n) if i not in done]
+        todo = [i for i in range(n_m) if i not in done]
         bar = None
         if progress and todo:
             from tqdm import tqdm
 
-            bar = tqdm(total=n, initial=n - len(todo), desc=spec, unit="pair")
+            bar = tqdm(total=n_m, initial=n_m - len(todo), desc=spec, unit="pair")
         new = not csv_path.exists()
         with open(csv_path, "a", newline="") as f:
             w = csv.writer(f)
@@ -148,8 +152,9 @@ def run_benchmark(
                     bar.update(1)
         if bar is not None:
             bar.close()
-        summaries[spec] = summarize([done[i] for i in range(n)])
+        summaries[spec] = summarize([done[i] for i in range(n_m)])
         provenance["methods"][spec] = {
+            "pairs": n_m,
             "options": _jsonable(asdict(method)),
             "refine_icp": {"stages": list(REFINE_STAGES)} if refine else None,
             "weights": _weights_provenance(method),

@@ -1,18 +1,19 @@
-"""Evaluating a DCDNet-Att model on deterministic pairs, after every iteration at once."""
+"""Evaluating a registration network (DCDNet-Att or a learned baseline) on deterministic
+pairs, after every iteration at once."""
 
 from __future__ import annotations
 
 import numpy as np
 import torch
+from torch import nn
 
 from bagreg.data.protocols import PairProtocol, test_pair
 from bagreg.eval.metrics import MetricSummary, pair_metrics, summarize
-from bagreg.models.dcdnet import DCDNetAtt
 
 
 @torch.no_grad()
 def evaluate_iterations(
-    model: DCDNetAtt,
+    model: nn.Module,
     shapes: np.ndarray,
     protocol: PairProtocol,
     seed: int,

@@ -13,15 +13,20 @@ from bagreg.methods.base import (
     alignment_quality,
     check_cloud,
 )
-from bagreg.methods.classical import FGR, ICP, RANSAC, ICPPointToPlane
-from bagreg.methods.learned import DCDNet
+from bagreg.methods.classical import FGR, ICP, RANSAC, GoICP, ICPPointToPlane
+from bagreg.methods.learned import DCP, FMR, DCDNet, DeepGMR, LearnedMethod, PointNetLK
 
 METHODS: dict[str, type[RegistrationMethod]] = {
     ICP.name: ICP,
     ICPPointToPlane.name: ICPPointToPlane,
     FGR.name: FGR,
     RANSAC.name: RANSAC,
+    GoICP.name: GoICP,
     DCDNet.name: DCDNet,
+    PointNetLK.name: PointNetLK,
+    FMR.name: FMR,
+    DCP.name: DCP,
+    DeepGMR.name: DeepGMR,
 }
 
 
@@ -60,12 +65,18 @@ def list_methods() -> list[MethodInfo]:
 
 
 __all__ = [
+    "DCP",
+    "FMR",
     "ICP",
     "METHODS",
     "Alignment",
     "DCDNet",
+    "DeepGMR",
+    "GoICP",
     "ICPPointToPlane",
+    "LearnedMethod",
     "MethodInfo",
+    "PointNetLK",
     "RegistrationMethod",
     "RegistrationResult",
     "alignment_quality",

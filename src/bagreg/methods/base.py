@@ -30,6 +30,9 @@ class RegistrationResult:
         iterations: iterations the method ran (0 where it has none).
         time_ms: wall time of the registration itself.
         inlier_distance: the distance that defines ``fitness``.
+        warning: why the pose may not be trustworthy whatever ``fitness`` says (for example
+            a collinear cloud, whose rotation about its own line is undetermined); empty when
+            nothing was noticed.
     """
 
     method: str
@@ -40,6 +43,7 @@ class RegistrationResult:
     iterations: int
     time_ms: float
     inlier_distance: float
+    warning: str = ""
 
     def to_json(self) -> dict[str, Any]:
         """The ``register --json`` object of DESIGN.md."""
@@ -54,6 +58,7 @@ class RegistrationResult:
             "converged": self.converged,
             "iterations": self.iterations,
             "time_ms": self.time_ms,
+            "warning": self.warning,
         }
 
 
@@ -83,6 +88,14 @@ def check_cloud(points: np.ndarray, what: str) -> np.ndarray:
     if np.ptp(arr, axis=0).max() == 0:
         raise BagregError(f"{what}: all points are identical; there is no shape to register")
     return arr
+
+
+def shape_warning(points: np.ndarray, what: str) -> str:
+    """A warning when ``points`` ``(N, 3)`` cannot fix a rotation: all on one line."""
+    sv = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if sv[1] < 1e-3 * sv[0]:
+        return f"{what} is collinear: the rotation about its line is undetermined"
+    return ""
 
 
 def median_spacing(points: np.ndarray) -> float:
@@ -151,8 +164,19 @@ class RegistrationMethod(ABC):
             )
         dist = self.inlier_factor * median_spacing(tmpl)
         fitness, rmse = alignment_quality(src, tmpl, T, dist)
+        warning = "; ".join(
+            w for w in (shape_warning(src, "source"), shape_warning(tmpl, "template")) if w
+        )
         return RegistrationResult(
-            self.name, T, fitness, rmse, bool(out.converged), int(out.iterations), elapsed, dist
+            self.name,
+            T,
+            fitness,
+            rmse,
+            bool(out.converged),
+            int(out.iterations),
+            elapsed,
+            dist,
+            warning,
         )
 
     @abstractmethod

@@ -1,7 +1,11 @@
-"""Classical registration methods on Open3D."""
+"""Classical registration methods: ICP, FGR and RANSAC on Open3D, Go-ICP on py-goicp."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import threading
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -195,3 +199,108 @@ class RANSAC(FeatureMethod):
         return Alignment(
             np.asarray(res.transformation), len(res.correspondence_set) >= 3, self.max_iterations
         )
+
+
+_STDOUT_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silences what C++ code prints on file descriptor 1 (Go-ICP reports every bound
+    improvement there); one registration at a time holds it."""
+    with _STDOUT_LOCK:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "wb") as null:
+                os.dup2(null.fileno(), 1)
+            yield
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+
+
+@dataclass
+class GoICP(RegistrationMethod):
+    """Go-ICP (Yang et al. 2016): branch-and-bound over all of SO(3) and a translation cube,
+    with ICP inside; globally optimal for the trimmed L2 error (the PyPI ``py-goicp`` build).
+
+    The clouds are centred (source on its centroid, template on its own) and scaled together
+    into the unit ball, as Go-ICP requires; the search covers every rotation and a residual
+    translation of +-``translation_range`` (in units of that ball). Runtime grows with the
+    data points and with how tight ``mse_threshold`` is: seconds per pair here, not
+    milliseconds. It stops at the first solution under the threshold, so on symmetric shapes
+    it may return a symmetric twin.
+
+    Attributes:
+        data_points: source points used (farthest point sampling); Go-ICP's cost is linear in it.
+        mse_threshold: stop when the mean squared error (normalised units) is below this.
+        trim_fraction: fraction of source points treated as outliers (0: none).
+        translation_range: half-width of the translation search cube (normalised units).
+        dt_size: distance-transform grid cells per side. Go-ICP's default of 300 costs 30 s
+            of distance transform per pair here; 100 costs 0.5 s (the bounds get looser, the
+            ICP inside still works on the exact points).
+    """
+
+    data_points: int = 500
+    mse_threshold: float = 1e-3
+    trim_fraction: float = 0.0
+    translation_range: float = 0.5
+    dt_size: int = 100
+
+    name: ClassVar[str] = "goicp"
+    description: ClassVar[str] = "Go-ICP (py-goicp), globally optimal, slow"
+    requires: ClassVar[tuple[str, ...]] = ("py_goicp",)
+
+    @classmethod
+    def availability(cls) -> tuple[bool, str]:
+        ok, why = super().availability()
+        if not ok:
+            return False, why + "; `make goicp` installs it (see the README)"
+        return ok, why
+
+    def _align(
+        self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
+    ) -> Alignment:
+        import py_goicp
+
+        from bagreg.preprocess.sampling import farthest_point_sampling
+
+        src = source if init is None else source @ init[:3, :3].T + init[:3, 3]
+        if len(src) > self.data_points:
+            src = src[farthest_point_sampling(src, self.data_points, 0)]
+        c_s, c_t = src.mean(axis=0), template.mean(axis=0)
+        scale = max(
+            float(np.linalg.norm(src - c_s, axis=1).max()),
+            float(np.linalg.norm(template - c_t, axis=1).max()),
+        )
+        data, model = (src - c_s) / scale, (template - c_t) / scale
+
+        def points(a: np.ndarray) -> list:
+            return [py_goicp.POINT3D(float(x), float(y), float(z)) for x, y, z in a]
+
+        g = py_goicp.GoICP()
+        g.loadModelAndData(len(model), points(model), len(data), points(data))
+        g.setDTSizeAndFactor(self.dt_size, 2.0)
+        rot = py_goicp.ROTNODE()
+        rot.a = rot.b = rot.c = -np.pi
+        rot.w = 2 * np.pi
+        tr = py_goicp.TRANSNODE()
+        tr.x = tr.y = tr.z = -self.translation_range
+        tr.w = 2 * self.translation_range
+        g.setInitNodeRot(rot)
+        g.setInitNodeTrans(tr)
+        g.MSEThresh = self.mse_threshold
+        g.trimFraction = self.trim_fraction
+        g.doTrim = self.trim_fraction > 0
+        with _quiet_stdout():
+            g.BuildDT()
+            g.Register()
+        R = np.asarray(g.optimalRotation(), dtype=np.float64)
+        t_n = np.asarray(g.optimalTranslation(), dtype=np.float64)
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = c_t - R @ c_s + scale * t_n  # model = R data + t in normalised units
+        if init is not None:
+            T = T @ init
+        return Alignment(T, True, 0)

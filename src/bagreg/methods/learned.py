@@ -1,4 +1,5 @@
-"""DCDNet-Att behind the registration interface."""
+"""The learned methods behind the registration interface: DCDNet-Att and the learned
+baselines (PointNetLK, FMR, DCP, DeepGMR), sharing one wrapper."""
 
 from __future__ import annotations
 
@@ -13,15 +14,13 @@ from bagreg.errors import BagregError
 from bagreg.methods.base import Alignment, RegistrationMethod
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
-#: the shipped ModelNet40 weights used when no --weights is given (the best committed model)
-DEFAULT_WEIGHTS = WEIGHTS_DIR / "dcdnet_cpu_clean.pt"
 
 
-@functools.lru_cache(maxsize=4)
-def _load(path: str, device: str):  # -> DCDNetAtt, cached: loading is the slow part
+@functools.lru_cache(maxsize=8)
+def _load(path: str, device: str, model_type: str):  # cached: loading is the slow part
     from bagreg.train.checkpoint import load_weights
 
-    return load_weights(path).to(device)
+    return load_weights(path, model_type=model_type).to(device)
 
 
 def sample_indices(points: np.ndarray, n: int, seed: int) -> np.ndarray:
@@ -36,8 +35,8 @@ def sample_indices(points: np.ndarray, n: int, seed: int) -> np.ndarray:
 
 
 @dataclass
-class DCDNet(RegistrationMethod):
-    """DCDNet-Att (learned, global within its training range).
+class LearnedMethod(RegistrationMethod):
+    """A trained network behind the registration interface.
 
     Both clouds are normalised as in training (centred on the template centroid and scaled so
     the template's farthest point is at radius 1), sampled to the model's N points by farthest
@@ -46,50 +45,62 @@ class DCDNet(RegistrationMethod):
     45 degrees per Euler angle: outside that range, give ``init`` or refine with ICP.
 
     Attributes:
-        weights: a weights file; ``None`` uses the shipped default.
-        iterations: network iterations (the paper uses 6).
+        weights: a weights file; ``None`` uses the shipped default of the method.
+        iterations: network iterations; 0 takes the method's own default.
         device: ``cpu`` or ``cuda``.
         bf16: bfloat16 autocast (AMX on CPU).
         seed: seed of the point sampling.
     """
 
     weights: str | None = None
-    iterations: int = 6
+    iterations: int = 0
     device: str = "cpu"
     bf16: bool = True
     seed: int = 0
 
-    name: ClassVar[str] = "dcdnet"
-    description: ClassVar[str] = "DCDNet-Att (learned), weights: " + DEFAULT_WEIGHTS.name
+    #: the network's registry name (bagreg.models.zoo)
+    model_type: ClassVar[str]
     requires: ClassVar[tuple[str, ...]] = ("torch",)
+
+    @classmethod
+    def default_weights(cls) -> Path:
+        """The shipped weights file of this method (it may be absent)."""
+        return WEIGHTS_DIR / f"{cls.name}_cpu_clean.pt"
 
     @classmethod
     def availability(cls) -> tuple[bool, str]:
         ok, why = super().availability()
-        if ok and not DEFAULT_WEIGHTS.is_file():
+        if ok and not cls.default_weights().is_file():
             return True, "no shipped weights: pass --weights"
         return ok, why
 
     def __post_init__(self) -> None:
-        if self.iterations < 1:
-            raise BagregError(f"iterations must be >= 1, got {self.iterations}")
+        if self.iterations < 0:
+            raise BagregError(
+                f"iterations must be >= 1 (or 0 for the default), got {self.iterations}"
+            )
+        if self.iterations == 0:
+            from bagreg.models.zoo import get_spec
+
+            self.iterations = get_spec(self.model_type).eval_iterations
 
     def _weights_path(self) -> str:
         if self.weights is not None:
             return str(self.weights)
-        if not DEFAULT_WEIGHTS.is_file():
+        path = self.default_weights()
+        if not path.is_file():
             raise BagregError(
-                "no shipped dcdnet weights in this installation; pass --weights "
-                "FILE (train one with `bagreg train`)"
+                f"no shipped {self.name} weights in this installation; pass --weights "
+                f"FILE (train one with `bagreg train --config configs/{self.name}_cpu_clean.yaml`)"
             )
-        return str(DEFAULT_WEIGHTS)
+        return str(path)
 
     def _align(
         self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
     ) -> Alignment:
         import torch
 
-        model = _load(self._weights_path(), self.device)
+        model = _load(self._weights_path(), self.device, self.model_type)
         n = model.cfg.num_points
         init = np.eye(4) if init is None else init
         src = source @ init[:3, :3].T + init[:3, 3]
@@ -110,3 +121,53 @@ class DCDNet(RegistrationMethod):
         T[:3, :3] = R
         T[:3, 3] = centre - R @ centre + scale * tn  # back to the caller's units
         return Alignment(T @ init, True, self.iterations)
+
+
+def _describe(what: str, name: str) -> str:
+    return f"{what}, weights: {name}_cpu_clean.pt"
+
+
+@dataclass
+class DCDNet(LearnedMethod):
+    """DCDNet-Att (the paper's network; 6 iterations by default)."""
+
+    name: ClassVar[str] = "dcdnet"
+    model_type: ClassVar[str] = "dcdnet"
+    description: ClassVar[str] = _describe("DCDNet-Att (learned)", "dcdnet")
+
+
+@dataclass
+class PointNetLK(LearnedMethod):
+    """PointNetLK: Lucas-Kanade on a PointNet feature (10 iterations by default); local."""
+
+    name: ClassVar[str] = "pointnetlk"
+    model_type: ClassVar[str] = "pointnetlk"
+    description: ClassVar[str] = _describe("PointNetLK (learned), local", "pointnetlk")
+
+
+@dataclass
+class FMR(LearnedMethod):
+    """FMR: feature-metric registration, PointNetLK's solver on an autoencoder feature."""
+
+    name: ClassVar[str] = "fmr"
+    model_type: ClassVar[str] = "fmr"
+    description: ClassVar[str] = _describe("FMR feature-metric (learned), local", "fmr")
+
+
+@dataclass
+class DCP(LearnedMethod):
+    """DCP-v2: DGCNN + transformer + SVD head, one pass; assumes full overlap."""
+
+    name: ClassVar[str] = "dcp"
+    model_type: ClassVar[str] = "dcp"
+    description: ClassVar[str] = _describe("DCP-v2 (learned), full overlap", "dcp")
+
+
+@dataclass
+class DeepGMR(LearnedMethod):
+    """DeepGMR: learned Gaussian mixtures on rotation-invariant features, closed-form pose;
+    global (any rotation), assumes full overlap."""
+
+    name: ClassVar[str] = "deepgmr"
+    model_type: ClassVar[str] = "deepgmr"
+    description: ClassVar[str] = _describe("DeepGMR (learned), global, full overlap", "deepgmr")

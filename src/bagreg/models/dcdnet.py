@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from itertools import pairwise
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import torch
 from torch import nn
@@ -238,6 +238,8 @@ class DCDNetOutput(NamedTuple):
 
 class DCDNetAtt(nn.Module):
     """DCDNet-Att. ``forward(source (B, N, 3), template (B, M, 3), iterations)``."""
+
+    model_type: ClassVar[str] = "dcdnet"
 
     def __init__(self, cfg: DCDNetConfig | None = None) -> None:
         super().__init__()

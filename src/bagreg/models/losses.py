@@ -22,6 +22,7 @@ import torch
 
 from bagreg.errors import ConfigError
 from bagreg.models.dcdnet import DCDNetOutput
+from bagreg.models.pointnetlk import RegistrationOutput
 
 
 @dataclass(frozen=True)
@@ -56,15 +57,17 @@ def aligned_source(source: torch.Tensor, T_gt: torch.Tensor) -> torch.Tensor:
 
 
 def dcdnet_loss(
-    out: DCDNetOutput,
+    out: DCDNetOutput | RegistrationOutput,
     source: torch.Tensor,
     template: torch.Tensor,
     T_gt: torch.Tensor,
     cfg: LossConfig,
 ) -> LossTerms:
     """The loss of one batch: ``source`` ``(B, N, 3)``, ``template`` ``(B, M, 3)``, ``T_gt``
-    ``(B, 4, 4)``. ``out`` must carry ``aligned_features`` when ``feature_weight > 0`` (call
-    the model with ``aligned_source=aligned_source(source, T_gt)``)."""
+    ``(B, 4, 4)``. A DCDNet-Att ``out`` must carry ``aligned_features`` when
+    ``feature_weight > 0`` (call the model with ``aligned_source=aligned_source(source,
+    T_gt)``). The other networks (``RegistrationOutput``) put their own term in ``extra``
+    (FMR: reconstruction and feature-metric residual), which takes the feature slot."""
     n = len(out.transforms)
     R, t = T_gt[:, :3, :3].float(), T_gt[:, :3, 3].float()
     src = source.float()
@@ -77,7 +80,10 @@ def dcdnet_loss(
         moved = src @ Ri.transpose(1, 2) + ti[:, None]
         point = point + w * (moved - target).norm(dim=-1).mean()
     feature = src.new_zeros(())
-    if cfg.feature_weight > 0:
+    if isinstance(out, RegistrationOutput):
+        if out.extra is not None and cfg.feature_weight > 0:
+            feature = out.extra.float()
+    elif cfg.feature_weight > 0:
         feats = out.aligned_features
         if feats is None:
             raise ValueError("feature fitting needs the model run with aligned_source")

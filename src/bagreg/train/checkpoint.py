@@ -10,9 +10,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from torch import nn
 
-from bagreg.errors import BagregError
-from bagreg.models.dcdnet import DCDNetAtt, DCDNetConfig
+from bagreg.errors import BagregError, ConfigError
+from bagreg.models.zoo import build_model, config_from_dict, model_type_of
 
 WEIGHTS_FORMAT = "bagreg-weights-1"
 
@@ -67,7 +68,7 @@ def safe_load(path: str | os.PathLike, map_location: str | torch.device = "cpu")
         return torch.load(path, map_location=map_location, weights_only=True)
 
 
-def export_weights(model: DCDNetAtt, path: Path, meta: dict[str, Any]) -> None:
+def export_weights(model: nn.Module, path: Path, meta: dict[str, Any]) -> None:
     """Writes the weights with the model config and provenance; loadable with
     ``torch.load(weights_only=True)`` (tensors, strings, numbers, lists and dicts only)."""
     sd = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
@@ -77,7 +78,7 @@ def export_weights(model: DCDNetAtt, path: Path, meta: dict[str, Any]) -> None:
     atomic_save(
         {
             "format": WEIGHTS_FORMAT,
-            "model": "dcdnet",
+            "model": model_type_of(model),
             "model_config": cfg,
             "state_dict": sd,
             "meta": meta,
@@ -86,9 +87,12 @@ def export_weights(model: DCDNetAtt, path: Path, meta: dict[str, Any]) -> None:
     )
 
 
-def load_weights(path: str | os.PathLike, expect: DCDNetConfig | None = None) -> DCDNetAtt:
-    """Builds the model a weights file describes and loads it; clear errors for files that
-    are missing, truncated, foreign, or of another architecture than ``expect``."""
+def load_weights(
+    path: str | os.PathLike, expect: Any = None, model_type: str | None = None
+) -> nn.Module:
+    """Builds the network a weights file describes and loads it; clear errors for files that
+    are missing, truncated, foreign, of another network than ``model_type`` (when given), or
+    of another architecture than the config ``expect``."""
     path = Path(path)
     if not path.is_file():
         raise BagregError(f"{path}: no such weights file")
@@ -102,20 +106,23 @@ def load_weights(path: str | os.PathLike, expect: DCDNetConfig | None = None) ->
     if isinstance(blob, dict) and "model" in blob and "optimizer" in blob:
         blob = {
             "format": WEIGHTS_FORMAT,
-            "model": "dcdnet",
+            "model": blob.get("config", {}).get("model_type", "dcdnet"),
             "model_config": blob["model_config"],
             "state_dict": blob["model"],
         }  # a training checkpoint is accepted too
     if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
         raise BagregError(f"{path}: not a bagreg weights file (no '{WEIGHTS_FORMAT}' header)")
-    if blob.get("model") != "dcdnet":
-        raise BagregError(f"{path}: weights of {blob.get('model')!r}, not of dcdnet")
+    kind = blob.get("model")
+    if model_type is not None and kind != model_type:
+        raise BagregError(f"{path}: weights of {kind!r}, not of {model_type}")
     try:
-        cfg = DCDNetConfig(
-            **{k: tuple(v) if isinstance(v, list) else v for k, v in blob["model_config"].items()}
-        )
+        cfg = config_from_dict(kind, blob["model_config"])
+    except ConfigError as e:
+        raise BagregError(f"{path}: {e}") from None
     except TypeError as e:
         raise BagregError(f"{path}: its model config does not match this bagreg ({e})") from None
+    if expect is not None and type(expect) is not type(cfg):
+        raise BagregError(f"{path}: weights of {kind!r}, not of {type(expect).__name__}")
     if expect is not None and cfg != expect:
         diff = [
             f.name
@@ -125,7 +132,7 @@ def load_weights(path: str | os.PathLike, expect: DCDNetConfig | None = None) ->
         raise BagregError(
             f"{path}: weights are for another architecture (differs in {', '.join(diff)})"
         )
-    model = DCDNetAtt(cfg)
+    model = build_model(kind, cfg)
     try:
         model.load_state_dict(blob["state_dict"])
     except RuntimeError as e:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from bagreg.errors import ConfigError
-from bagreg.models.dcdnet import DCDNetConfig
 from bagreg.models.losses import LossConfig
+from bagreg.models.zoo import get_spec, resolve_config
 
 
 @dataclass(frozen=True)
@@ -18,6 +18,9 @@ class DataConfig:
     protocol: str = "clean"
     #: overrides of the protocol's fields, for example {noise_std: 0.02}
     protocol_overrides: dict[str, Any] = field(default_factory=dict)
+    #: train on the first N shapes of the training part only (0: all); for smoke runs and
+    #: overfitting checks
+    train_limit: int = 0
     #: validation pairs per evaluation (the first ones of the validation split)
     val_limit: int = 1000
     #: seed of the validation pairs (the test seed of PROTOCOL.md is separate)
@@ -46,15 +49,18 @@ class TrainConfig:
     #: a name for the run; the run folder is out_root/name
     name: str = "dcdnet"
     out_root: str = "runs"
-    #: the architecture preset (paper or cpu) and field overrides on top of it
+    #: the network: dcdnet, pointnetlk, fmr, dcp or deepgmr (bagreg.models.zoo)
+    model_type: str = "dcdnet"
+    #: the architecture preset (paper, cpu or tiny) and field overrides on top of it
     preset: str = "cpu"
     model: dict[str, Any] = field(default_factory=dict)
     loss: LossConfig = field(default_factory=LossConfig)
     data: DataConfig = field(default_factory=DataConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    #: network iterations with gradients in training, and at validation/test
-    train_iterations: int = 2
-    eval_iterations: int = 6
+    #: network iterations with gradients in training, and at validation/test; 0 takes the
+    #: network's own default (dcdnet 2 and 6, pointnetlk/fmr 5 and 10, dcp/deepgmr 1 and 1)
+    train_iterations: int = 0
+    eval_iterations: int = 0
     seed: int = 1234
     #: bf16 autocast on CPU (AMX); fp32 when false
     bf16: bool = True
@@ -69,24 +75,20 @@ class TrainConfig:
     log_every: int = 10
 
     def __post_init__(self) -> None:
+        spec = get_spec(self.model_type)
+        # 0 resolves to the network's default, so the written config says what was run
+        if self.train_iterations == 0:
+            object.__setattr__(self, "train_iterations", spec.train_iterations)
+        if self.eval_iterations == 0:
+            object.__setattr__(self, "eval_iterations", spec.eval_iterations)
         if self.train_iterations < 1 or self.eval_iterations < 1:
             raise ConfigError(
-                "train_iterations and eval_iterations must be >= 1 (zero "
-                "iterations would not move the source)"
+                "train_iterations and eval_iterations must be >= 1 (0 takes the network's default)"
             )
         if self.optim.batch_size < 1 or self.optim.epochs < 1:
             raise ConfigError("optim.batch_size and optim.epochs must be >= 1")
         self.model_config()  # validates the overrides
 
-    def model_config(self) -> DCDNetConfig:
+    def model_config(self) -> Any:
         """The resolved architecture: the preset with ``model`` overrides applied."""
-        base = DCDNetConfig.preset(self.preset)
-        valid = {f.name for f in fields(DCDNetConfig)}
-        unknown = set(self.model) - valid
-        if unknown:
-            raise ConfigError(
-                f"model: unknown key(s) {', '.join(sorted(unknown))}; valid: "
-                f"{', '.join(sorted(valid))}"
-            )
-        over = {k: tuple(v) if isinstance(v, list) else v for k, v in self.model.items()}
-        return replace(base, **over)
+        return resolve_config(self.model_type, self.preset, self.model)

@@ -26,8 +26,9 @@ from bagreg.data.pairs import PairDataset
 from bagreg.data.protocols import get_protocol
 from bagreg.errors import BagregError
 from bagreg.eval.network import evaluate_iterations
-from bagreg.models.dcdnet import DCDNetAtt, count_parameters
+from bagreg.models.dcdnet import count_parameters
 from bagreg.models.losses import aligned_source, dcdnet_loss
+from bagreg.models.zoo import build_model
 from bagreg.train.checkpoint import atomic_save, environment, export_weights, safe_load
 from bagreg.train.config import TrainConfig
 
@@ -89,7 +90,7 @@ def train(
     data_root: str | None = None,
     quiet: bool = False,
 ) -> Path:
-    """Trains DCDNet-Att as ``cfg`` says; returns the run folder (checkpoint, logs, weights)."""
+    """Trains the network ``cfg`` names; returns the run folder (checkpoint, logs, weights)."""
     rank, world = _dist()
     if cfg.optim.batch_size % world:
         raise BagregError(
@@ -117,6 +118,9 @@ def train(
     # Data: shapes of the split, pairs of the protocol made on the fly.
     protocol = get_protocol(cfg.data.protocol, **cfg.data.protocol_overrides)
     train_shapes, train_labels = split_shapes(cfg.data.split, "train", data_root)
+    if cfg.data.train_limit:
+        train_shapes = train_shapes[: cfg.data.train_limit]
+        train_labels = train_labels[: cfg.data.train_limit]
     val_shapes, _ = split_shapes(cfg.data.split, "val", data_root)
     dataset = PairDataset(train_shapes, protocol, cfg.seed, train_labels)
     per_rank = cfg.optim.batch_size // world
@@ -124,7 +128,7 @@ def train(
 
     # Model and optimiser.
     torch.manual_seed(cfg.seed)  # same initial weights on every rank
-    model = DCDNetAtt(cfg.model_config()).to(dev)
+    model = build_model(cfg.model_type, cfg.model_config()).to(dev)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     sched = torch.optim.lr_scheduler.StepLR(opt, cfg.optim.lr_step_epochs, cfg.optim.lr_gamma)
     epoch, batch_start, step, best, elapsed0 = 0, 0, 0, float("inf"), 0.0
@@ -184,7 +188,57 @@ def train(
             unit="batch",
             dynamic_ncols=True,
         )
-    stop = False
+
+    def validate(epochs_done: float) -> None:
+        """Validation on fixed pairs; best weights by rotation error (rank 0 only)."""
+        nonlocal best
+        if rank:
+            return
+        epochs_done = int(epochs_done) if float(epochs_done).is_integer() else round(epochs_done, 3)
+        summ = evaluate_iterations(
+            model,
+            val_shapes,
+            protocol,
+            cfg.data.val_seed,
+            cfg.eval_iterations,
+            cfg.data.val_limit,
+            bf16=cfg.bf16,
+        )
+        final = summ[-1]
+        is_best = final.err_r < best
+        if is_best:
+            best = final.err_r
+            export_weights(
+                model,
+                run / "best.pt",
+                {
+                    "epoch": epochs_done,
+                    "step": step,
+                    "val": final.as_dict(),
+                    "config": to_dict(cfg),
+                    "env": env,
+                },
+            )
+        row = {
+            "epoch": epochs_done,
+            "step": step,
+            "elapsed_s": f"{elapsed0 + time.time() - t_start:.0f}",
+            **{k: f"{getattr(final, k):.5f}" for k in VAL_FIELDS[3:11]},
+            "err_r_iter1": f"{summ[0].err_r:.4f}",
+            "best": int(is_best),
+        }
+        _append_csv(run / "val_log.csv", VAL_FIELDS, row)
+        if tb is not None:
+            for k in ("err_r", "err_t", "mae_r", "mae_t"):
+                tb.add_scalar(f"val/{k}", getattr(final, k), step)
+        if not quiet:
+            print(
+                f"validation after epoch {epochs_done}: Error(R) {final.err_r:.3f} deg, Error(t) "
+                f"{final.err_t:.4f}, MAE(R) {final.mae_r:.3f}{' (best)' if is_best else ''}",
+                flush=True,
+            )
+
+    stop, stop_batch = False, 0
     while epoch < cfg.optim.epochs and not stop:
         dataset.set_epoch(epoch)
         perm = np.random.default_rng([cfg.seed, epoch]).permutation(len(dataset))
@@ -197,7 +251,8 @@ def train(
                 batch.template.to(dev),
                 batch.T_template_source.to(dev),
             )
-            aligned = aligned_source(src, T_gt) if cfg.loss.feature_weight > 0 else None
+            wants_aligned = cfg.model_type == "dcdnet" and cfg.loss.feature_weight > 0
+            aligned = aligned_source(src, T_gt) if wants_aligned else None
             with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.bf16):
                 out = net(src, tmpl, iterations=cfg.train_iterations, aligned_source=aligned)
                 terms = dcdnet_loss(out, src, tmpl, T_gt, cfg.loss)
@@ -243,13 +298,15 @@ def train(
             if (cfg.max_steps and step >= cfg.max_steps) or (
                 cfg.max_minutes and minutes >= cfg.max_minutes
             ):
-                save_checkpoint(epoch, b + 1)
-                stop = True
+                stop, stop_batch = True, b + 1
                 break
             if time.time() - last_ckpt > cfg.checkpoint_minutes * 60:
                 save_checkpoint(epoch, b + 1)
                 last_ckpt = time.time()
         if stop:
+            # a run limited by steps or minutes ends with its own validation, so best.pt exists
+            validate(epoch + stop_batch / batches_per_epoch)
+            save_checkpoint(epoch, stop_batch)
             break
         # End of epoch: validation on fixed pairs, best weights by rotation error.
         batch_start = 0
@@ -258,49 +315,7 @@ def train(
         if bar is not None:
             bar.reset()
             bar.set_description(f"epoch {epoch}")
-        if rank == 0:
-            summ = evaluate_iterations(
-                model,
-                val_shapes,
-                protocol,
-                cfg.data.val_seed,
-                cfg.eval_iterations,
-                cfg.data.val_limit,
-                bf16=cfg.bf16,
-            )
-            final = summ[-1]
-            is_best = final.err_r < best
-            if is_best:
-                best = final.err_r
-                export_weights(
-                    model,
-                    run / "best.pt",
-                    {
-                        "epoch": epoch,
-                        "step": step,
-                        "val": final.as_dict(),
-                        "config": to_dict(cfg),
-                        "env": env,
-                    },
-                )
-            row = {
-                "epoch": epoch,
-                "step": step,
-                "elapsed_s": f"{elapsed0 + time.time() - t_start:.0f}",
-                **{k: f"{getattr(final, k):.5f}" for k in VAL_FIELDS[3:11]},
-                "err_r_iter1": f"{summ[0].err_r:.4f}",
-                "best": int(is_best),
-            }
-            _append_csv(run / "val_log.csv", VAL_FIELDS, row)
-            if tb is not None:
-                for k in ("err_r", "err_t", "mae_r", "mae_t"):
-                    tb.add_scalar(f"val/{k}", getattr(final, k), step)
-            if not quiet:
-                print(
-                    f"validation after epoch {epoch}: Error(R) {final.err_r:.3f} deg, Error(t) "
-                    f"{final.err_t:.4f}, MAE(R) {final.mae_r:.3f}{' (best)' if is_best else ''}",
-                    flush=True,
-                )
+        validate(epoch)
         save_checkpoint(epoch, 0)
         last_ckpt = time.time()
     if bar is not None:
