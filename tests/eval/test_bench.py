@@ -28,3 +28,17 @@ def test_method_specs():
     assert parse_method("fgr") == ("fgr", False)
     with pytest.raises(BagregError, match="unknown method"):
         parse_method("icp+foo")
+
+
+def test_per_method_limits_and_one_run_for_a_method_and_its_refinement(tmp_path, modelnet_test):
+    s = run_benchmark(
+        "clean", ["icp+icp", "icp"], tmp_path, limit=4, limits={"icp": 2}, progress=False
+    )
+    assert list(s) == ["icp+icp", "icp"]  # the order asked for
+    assert s["icp"].n == 2 and s["icp+icp"].n == 4
+    base = {r["index"]: r for r in csv.DictReader(open(tmp_path / "pairs_icp.csv"))}
+    refined = {r["index"]: r for r in csv.DictReader(open(tmp_path / "pairs_icp_icp.csv"))}
+    for i, r in base.items():  # the refined row includes the time of the run it refines
+        assert float(refined[i]["time_ms"]) >= float(r["time_ms"])
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert prov["methods"]["icp"]["pairs"] == 2 and prov["methods"]["icp+icp"]["pairs"] == 4

@@ -113,52 +113,72 @@ def run_benchmark(
         "methods": {},
         "env": _env(),
     }
+    # Specs of one method (``m`` and ``m+icp``) share its run on each pair: the method runs
+    # once and the refined row starts from that result, its time included.
+    groups: dict[str, list[tuple[str, bool]]] = {}
     for spec, name, refine in specs:
+        groups.setdefault(name, []).append((spec, refine))
+    for name, members in groups.items():
         method = get_method(name, **options.get(name, {}))
-        csv_path = out_dir / f"pairs_{spec.replace('+', '_')}.csv"
-        n_m = min(n, (limits or {}).get(spec, n))
-        done = _done(csv_path)
-        todo = [i for i in range(n_m) if i not in done]
+        rows = {}
+        for spec, refine in members:
+            path = out_dir / f"pairs_{spec.replace('+', '_')}.csv"
+            n_m = min(n, (limits or {}).get(spec, n))
+            rows[spec] = (path, n_m, _done(path), refine)
+        todo = sorted({i for _, n_m, done, _ in rows.values() for i in range(n_m) if i not in done})
         bar = None
         if progress and todo:
             from tqdm import tqdm
 
-            bar = tqdm(total=n_m, initial=n_m - len(todo), desc=spec, unit="pair")
-        new = not csv_path.exists()
-        with open(csv_path, "a", newline="") as f:
-            w = csv.writer(f)
+            bar = tqdm(total=len(todo), desc="+".join(s for s, _ in members), unit="pair")
+        files = {}
+        for spec, (path, _, _, _) in rows.items():
+            new = not path.exists()
+            files[spec] = open(path, "a", newline="")  # closed in the finally below
             if new:
-                w.writerow(PAIR_FIELDS)
+                csv.writer(files[spec]).writerow(PAIR_FIELDS)
+        try:
             for i in todo:
                 pair = test_pair(shapes, proto, i, seed)
                 src, tmpl = pair.source.astype(np.float64), pair.template.astype(np.float64)
                 t0 = time.perf_counter()
-                res = method.register(src, tmpl)
-                if refine:
-                    res = refine_with_icp(res, src, tmpl)
-                ms = (time.perf_counter() - t0) * 1000.0
-                m = pair_metrics(
-                    res.T_template_source,
-                    pair.T_template_source,
-                    pair.source,
-                    pair.template,
-                    pair.raw,
-                    time_ms=ms,
-                )
-                done[i] = m
-                w.writerow([i, *m, res.fitness])
-                f.flush()
+                base = method.register(src, tmpl)
+                base_ms = (time.perf_counter() - t0) * 1000.0
+                for spec, (_, n_m, done, refine) in rows.items():
+                    if i >= n_m or i in done:
+                        continue
+                    res, ms = base, base_ms
+                    if refine:
+                        t1 = time.perf_counter()
+                        res = refine_with_icp(base, src, tmpl)
+                        ms = base_ms + (time.perf_counter() - t1) * 1000.0
+                    m = pair_metrics(
+                        res.T_template_source,
+                        pair.T_template_source,
+                        pair.source,
+                        pair.template,
+                        pair.raw,
+                        time_ms=ms,
+                    )
+                    done[i] = m
+                    csv.writer(files[spec]).writerow([i, *m, res.fitness])
+                    files[spec].flush()
                 if bar is not None:
                     bar.update(1)
-        if bar is not None:
-            bar.close()
-        summaries[spec] = summarize([done[i] for i in range(n_m)])
-        provenance["methods"][spec] = {
-            "pairs": n_m,
-            "options": _jsonable(asdict(method)),
-            "refine_icp": {"stages": list(REFINE_STAGES)} if refine else None,
-            "weights": _weights_provenance(method),
-        }
+        finally:
+            for f in files.values():
+                f.close()
+            if bar is not None:
+                bar.close()
+        for spec, (_, n_m, done, refine) in rows.items():
+            summaries[spec] = summarize([done[i] for i in range(n_m)])
+            provenance["methods"][spec] = {
+                "pairs": n_m,
+                "options": _jsonable(asdict(method)),
+                "refine_icp": {"stages": list(REFINE_STAGES)} if refine else None,
+                "weights": _weights_provenance(method),
+            }
+    summaries = {spec: summaries[spec] for spec, _, _ in specs}  # the order asked for
     (out_dir / "summary.json").write_text(
         json.dumps({k: v.as_dict() for k, v in summaries.items()}, indent=2) + "\n"
     )

@@ -113,11 +113,12 @@ class FeatureMethod(RegistrationMethod):
     """Shared settings of the FPFH-based global methods.
 
     Attributes:
-        voxel_factor: voxel size as a fraction of the template's RMS radius (0.05 is 2.5 cm on
-            a 0.5 m bag and 0.03 on a unit ModelNet shape).
+        voxel_factor: voxel size as a fraction of the template's RMS radius. Each method's
+            default was chosen once on the validation split, clean and noisy pairs
+            (benchmarks/results/tune_fpfh.md): FGR 0.12, RANSAC 0.08.
     """
 
-    voxel_factor: float = 0.05
+    voxel_factor: float = 0.08
     requires: ClassVar[tuple[str, ...]] = ("open3d",)
 
     def _features(self, source: np.ndarray, template: np.ndarray):
@@ -132,6 +133,8 @@ class FGR(FeatureMethod):
     Global (no initial guess needed) but needs distinctive local geometry: it degrades on
     noisy, smooth or symmetric shapes, and on sparse clouds where FPFH is unstable.
     """
+
+    voxel_factor: float = 0.12
 
     name: ClassVar[str] = "fgr"
     description: ClassVar[str] = "Fast Global Registration on FPFH (Open3D), global"
