@@ -60,16 +60,29 @@ def experiments() -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
+def _wall_time(weights_file: str, step: Any) -> str:
+    """Training wall time up to the weights' step, from the run's val_log.csv beside them."""
+    log = ROOT / Path(weights_file).parent / "val_log.csv"
+    if not log.exists():
+        return ""
+    with open(log) as f:
+        rows = [r for r in csv.DictReader(f) if r["step"] == str(step)]
+    return f", {float(rows[-1]['elapsed_s']) / 60:.0f} min of training" if rows else ""
+
+
 def _budget(w: dict[str, Any] | None) -> str:
     if not w:
         return ""
     cfg = w.get("training_config") or {}
+    env = w.get("training_env") or {}
     epochs = w.get("trained_epochs")
     return (
         f"`{w['file']}` (sha256 {w['sha256'][:12]}): `{cfg.get('name', '?')}`, "
         f"{cfg.get('model_type', 'dcdnet')} `{cfg.get('preset', '?')}` preset, "
         f"best validation after {epochs} epochs ({w.get('trained_steps')} steps of "
-        f"{(cfg.get('optim') or {}).get('batch_size', '?')} pairs)"
+        f"{(cfg.get('optim') or {}).get('batch_size', '?')} pairs"
+        f"{_wall_time(w['file'], w.get('trained_steps'))}, CPU {env.get('machine', '')} "
+        f"with {cfg.get('threads') or 'default'} threads, git {env.get('git', '?')})"
     )
 
 
@@ -109,6 +122,8 @@ def bench_section(key: str, exp: dict[str, Any], paper: dict[str, Any]) -> list[
             "|---|---:|---:|---:|---:|---:|---:|",
         ]
         lines += [f"| *{_name(m)}* | {_fmt(v)} |" for m, v in table.items()]
+    if exp.get("reported"):
+        lines += ["", f"*{exp['reported']}*"]
     models = [
         f"- {_name(spec)}: {_budget(meta.get('weights'))}"
         for spec, meta in prov["methods"].items()

@@ -22,12 +22,24 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=7)
     ap.add_argument("--limit", type=int, default=1000)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument(
+        "--part",
+        choices=("test", "val"),
+        default="test",
+        help="val: the validation pairs (seed 4321), to choose the iteration count",
+    )
     a = ap.parse_args()
-    print(run_iterations(a.weights, a.protocol, a.split, a.iterations, a.limit, a.out))
+    print(run_iterations(a.weights, a.protocol, a.split, a.iterations, a.limit, a.out, a.part))
 
 
 def run_iterations(
-    weights: Path, protocol: str, split: str, iterations: int, limit: int, out: Path
+    weights: Path,
+    protocol: str,
+    split: str,
+    iterations: int,
+    limit: int,
+    out: Path,
+    part: str = "test",
 ) -> str:
     """Evaluates ``weights`` after 1..``iterations`` iterations; writes ``iterations.json``,
     ``iterations.md`` and ``iterations.png`` into ``out``; returns the Markdown table."""
@@ -50,9 +62,10 @@ def run_iterations(
     from bagreg.train.checkpoint import load_weights
 
     model = load_weights(args.weights)
-    shapes, _ = split_shapes(args.split, "test")
+    seed = TEST_SEED if part == "test" else 4321  # 4321: the training loop's validation
+    shapes, _ = split_shapes(args.split, part)
     summ = evaluate_iterations(
-        model, shapes, get_protocol(args.protocol), TEST_SEED, args.iterations, args.limit
+        model, shapes, get_protocol(args.protocol), seed, args.iterations, args.limit
     )
     args.out.mkdir(parents=True, exist_ok=True)
     rows = [{"iterations": i + 1, **s.as_dict()} for i, s in enumerate(summ)]
@@ -62,7 +75,8 @@ def run_iterations(
         "protocol": args.protocol,
         "split": args.split,
         "pairs": summ[0].n,
-        "seed": TEST_SEED,
+        "part": part,
+        "seed": seed,
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         "bf16": True,
     }
@@ -71,7 +85,7 @@ def run_iterations(
     )
     lines = [
         f"Errors after each iteration: `{args.weights.name}`, protocol `{args.protocol}`, "
-        f"`{args.split}` split test part, {summ[0].n} pairs, seed {TEST_SEED}.",
+        f"`{args.split}` split {part} part, {summ[0].n} pairs, seed {seed}.",
         "",
         "| iterations | MAE(R) | RMSE(R) | Error(R) | MAE(t) | RMSE(t) | Error(t) |",
         "|---|---|---|---|---|---|---|",

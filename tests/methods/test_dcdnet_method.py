@@ -110,3 +110,25 @@ def test_cli_register_with_dcdnet(tmp_path, rng, weights):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["method"] == "dcdnet+icp" and len(out["T_template_source"]) == 4
+
+
+def test_shipped_weights_carry_the_iteration_count_chosen_on_validation(tmp_path, rng, weights):
+    from bagreg.train.checkpoint import load_weights, ship_weights
+
+    learned._load.cache_clear()
+    ship_weights(weights, tmp_path / "shipped.pt", 3, "chosen on validation (test)")
+    assert load_weights(tmp_path / "shipped.pt").default_iterations == 3
+    assert load_weights(weights).default_iterations is None
+    tmpl, src, _ = _scene(rng)
+    assert (
+        get_method("dcdnet", weights=str(tmp_path / "shipped.pt")).register(src, tmpl).iterations
+        == 3
+    )
+    assert get_method("dcdnet", weights=str(weights)).register(src, tmpl).iterations == 6
+    # an explicit count wins
+    assert (
+        get_method("dcdnet", weights=str(tmp_path / "shipped.pt"), iterations=1)
+        .register(src, tmpl)
+        .iterations
+        == 1
+    )

@@ -66,6 +66,8 @@ def _weights_provenance(method: RegistrationMethod) -> dict[str, Any] | None:
         "training_config": meta.get("config"),
         "trained_epochs": meta.get("epoch"),
         "trained_steps": meta.get("step"),
+        "iterations_chosen_on_validation": meta.get("iterations"),
+        "shipped": meta.get("shipped"),
         "training_env": meta.get("env"),
     }
 

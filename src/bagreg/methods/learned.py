@@ -46,7 +46,9 @@ class LearnedMethod(RegistrationMethod):
 
     Attributes:
         weights: a weights file; ``None`` uses the shipped default of the method.
-        iterations: network iterations; 0 takes the method's own default.
+        iterations: network iterations; 0 takes the count the weights file records as chosen
+            on validation, else the method's own default (DCDNet-Att 6, PointNetLK/FMR 10,
+            DCP/DeepGMR 1).
         device: ``cpu`` or ``cuda``.
         bf16: bfloat16 autocast (AMX on CPU).
         seed: seed of the point sampling.
@@ -79,10 +81,6 @@ class LearnedMethod(RegistrationMethod):
             raise BagregError(
                 f"iterations must be >= 1 (or 0 for the default), got {self.iterations}"
             )
-        if self.iterations == 0:
-            from bagreg.models.zoo import get_spec
-
-            self.iterations = get_spec(self.model_type).eval_iterations
 
     def _weights_path(self) -> str:
         if self.weights is not None:
@@ -101,6 +99,7 @@ class LearnedMethod(RegistrationMethod):
         import torch
 
         model = _load(self._weights_path(), self.device, self.model_type)
+        iterations = self.resolved_iterations(model)
         n = model.cfg.num_points
         init = np.eye(4) if init is None else init
         src = source @ init[:3, :3].T + init[:3, 3]
@@ -113,14 +112,24 @@ class LearnedMethod(RegistrationMethod):
             out = model(
                 torch.from_numpy(src_n).float()[None].to(self.device),
                 torch.from_numpy(tmpl_n).float()[None].to(self.device),
-                iterations=self.iterations,
+                iterations=iterations,
             )
         Tn = out.transforms[-1][0].double().cpu().numpy()  # tmpl_n ~ R src_n + t_n
         R, tn = Tn[:3, :3], Tn[:3, 3]
         T = np.eye(4)
         T[:3, :3] = R
         T[:3, 3] = centre - R @ centre + scale * tn  # back to the caller's units
-        return Alignment(T @ init, True, self.iterations)
+        return Alignment(T @ init, True, iterations)
+
+    def resolved_iterations(self, model) -> int:
+        """``iterations``, else the count chosen on validation that the weights record,
+        else the method's own default (the paper's)."""
+        if self.iterations:
+            return self.iterations
+        from bagreg.models.zoo import get_spec
+
+        chosen = getattr(model, "default_iterations", None)
+        return chosen or get_spec(self.model_type).eval_iterations
 
 
 def _describe(what: str, name: str) -> str:

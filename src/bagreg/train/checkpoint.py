@@ -140,4 +140,25 @@ def load_weights(
             f"{path}: weights do not fit the model ({str(e).splitlines()[0]})"
         ) from None
     model.eval()
+    # the iteration count chosen on validation for these weights, when the file records one
+    # (see ship_weights); the method uses it unless told otherwise
+    it = (blob.get("meta") or {}).get("iterations")
+    model.default_iterations = int(it) if isinstance(it, int) and it >= 1 else None
     return model
+
+
+def ship_weights(
+    src: str | os.PathLike, dst: str | os.PathLike, iterations: int | None, note: str
+) -> None:
+    """Copies a weights file to ``dst`` with the iteration count chosen on validation (and a
+    note saying how) added to its metadata; the rest of the file is unchanged."""
+    blob = safe_load(src)
+    if not isinstance(blob, dict) or blob.get("format") != WEIGHTS_FORMAT:
+        raise BagregError(f"{src}: not a bagreg weights file")
+    meta = dict(blob.get("meta") or {})
+    if iterations is not None:
+        meta["iterations"] = int(iterations)
+    meta["shipped"] = {"from": str(src), "note": note}
+    blob["meta"] = meta
+    Path(dst).parent.mkdir(parents=True, exist_ok=True)
+    atomic_save(blob, Path(dst))
