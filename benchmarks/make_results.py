@@ -76,12 +76,15 @@ def _budget(w: dict[str, Any] | None) -> str:
     cfg = w.get("training_config") or {}
     env = w.get("training_env") or {}
     epochs = w.get("trained_epochs")
+    shipped = w.get("shipped") or {}
+    origin = f", a copy of `{shipped['from']}` ({shipped['note']})" if shipped else ""
     return (
-        f"`{w['file']}` (sha256 {w['sha256'][:12]}): `{cfg.get('name', '?')}`, "
+        f"`{w['file']}` (sha256 {w['sha256'][:12]}{origin}): `{cfg.get('name', '?')}`, "
         f"{cfg.get('model_type', 'dcdnet')} `{cfg.get('preset', '?')}` preset, "
         f"best validation after {epochs} epochs ({w.get('trained_steps')} steps of "
         f"{(cfg.get('optim') or {}).get('batch_size', '?')} pairs"
-        f"{_wall_time(w['file'], w.get('trained_steps'))}, CPU {env.get('machine', '')} "
+        f"{_wall_time((w.get('shipped') or {}).get('from', w['file']), w.get('trained_steps'))}"
+        f", CPU {env.get('machine', '')} "
         f"with {cfg.get('threads') or 'default'} threads, git {env.get('git', '?')})"
     )
 

@@ -8,10 +8,11 @@ split: paper
 limit: 1000
 methods: [icp, goicp, fgr, ransac, ransac+icp, pointnetlk, fmr, dcp, deepgmr, dcdnet, dcdnet+icp]
 limits: {goicp: 100}
+# the shipped defaults (scripts/ship_weights.py says which training run each is)
 weights:
-  dcdnet: training/dcdnet_cpu_clean/best.pt
-  pointnetlk: training/pointnetlk_cpu_clean/best.pt
-  fmr: training/fmr_cpu_clean/best.pt
-  dcp: training/dcp_cpu_clean/best.pt
-  deepgmr: training/deepgmr_cpu_clean/best.pt
+  dcdnet: src/bagreg/weights/dcdnet_cpu_clean.pt
+  pointnetlk: src/bagreg/weights/pointnetlk_cpu_clean.pt
+  fmr: src/bagreg/weights/fmr_cpu_clean.pt
+  dcp: src/bagreg/weights/dcp_cpu_clean.pt
+  deepgmr: src/bagreg/weights/deepgmr_cpu_clean.pt
 out: benchmarks/results/beyond_resampled

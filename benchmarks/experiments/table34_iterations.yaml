@@ -8,5 +8,5 @@ split: paper
 limit: 1000
 iterations: 7
 weights:
-  dcdnet: training/dcdnet_cpu_clean/best.pt
+  dcdnet: src/bagreg/weights/dcdnet_cpu_clean.pt
 out: benchmarks/results/table34_iterations

@@ -213,11 +213,13 @@ def train_cmd(
     resume: Annotated[Path | None, typer.Option(help="Checkpoint to continue from.")] = None,
     device: Annotated[Device, typer.Option(help="cpu, or cuda for a GPU.")] = Device.cpu,
     max_minutes: Annotated[
-        float | None, typer.Option(help="Stop (after a checkpoint) after this many minutes.")
+        float | None,
+        typer.Option(help="Stop after this many minutes (validation and checkpoint first)."),
     ] = None,
     data_root: Annotated[Path | None, typer.Option(help="Data root (else BAGREG_DATA).")] = None,
 ) -> None:
-    """Train DCDNet-Att (several processes: torchrun --nproc_per_node N -m bagreg.cli train ...)."""
+    """Train DCDNet-Att or a learned baseline (the config's model_type); several processes:
+    torchrun --nproc_per_node N -m bagreg.cli train ..."""
     import os
     from dataclasses import replace
 
