@@ -154,3 +154,25 @@ def test_awkward_but_valid_input_gives_a_finite_pose(tmp_path, name):
         T = method.register(src, tmpl).T_template_source
         assert np.isfinite(T).all()
         np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-5)
+
+
+@pytest.mark.parametrize("name", LEARNED)
+def test_shipped_weights_register_modelnet_pairs(name, modelnet_test):
+    """The default weights (no --weights) load and do their job on 20 clean test pairs of
+    the official test part: well below the initial rotation on average."""
+    from bagreg.data import get_protocol
+    from bagreg.data.protocols import test_pair
+    from bagreg.geometry import rotation_angle
+
+    if not METHODS[name].default_weights().is_file():
+        pytest.skip(f"no shipped {name} weights in this checkout")
+    learned._load.cache_clear()
+    method = get_method(name)
+    proto = get_protocol("clean")
+    before, after = [], []
+    for i in range(20):
+        p = test_pair(modelnet_test.points, proto, i, 1234)
+        res = method.register(p.source.astype(np.float64), p.template.astype(np.float64))
+        before.append(float(rotation_angle(p.T_template_source[:3, :3])))
+        after.append(err_r(res.T_template_source[:3, :3], p.T_template_source[:3, :3]))
+    assert np.mean(after) < 0.5 * np.mean(before), (np.mean(after), np.mean(before))

@@ -135,6 +135,8 @@ class FGR(FeatureMethod):
     """
 
     voxel_factor: float = 0.12
+    #: Open3D's random seed (FGR's tuple test samples at random): repeatable results
+    seed: int = 0
 
     name: ClassVar[str] = "fgr"
     description: ClassVar[str] = "Fast Global Registration on FPFH (Open3D), global"
@@ -144,6 +146,7 @@ class FGR(FeatureMethod):
     ) -> Alignment:
         import open3d as o3d
 
+        o3d.utility.random.seed(self.seed)
         voxel, (src, fs), (tmpl, ft) = self._features(source, template)
         reg = o3d.pipelines.registration
         res = reg.registration_fgr_based_on_feature_matching(
