@@ -20,14 +20,19 @@ from bagreg.errors import BagregError
 from bagreg.geometry import inverse, make_transform, transform_to_quaternion
 from bagreg.methods import get_method
 from bagreg.preprocess import PreprocessConfig, preprocess
-from bagreg.preprocess.config import ClusterConfig, OutlierConfig, VoxelConfig
+from bagreg.preprocess.config import ClusterConfig, OutlierConfig, SamplingConfig, VoxelConfig
 
-#: a cell over a pallet: 1 cm voxels, 10-neighbour statistical filter, 3 cm linking distance
+#: a cell over a pallet: 1 cm voxels, 10-neighbour statistical filter, 3 cm linking distance;
+#: no farthest point sampling (the fits use the full-resolution points of each instance, and
+#: a network method samples its own input)
 BAG_CELL = PreprocessConfig(
     voxel=VoxelConfig(size=0.01, min_points=60000),
     outliers=OutlierConfig(k=10),
     cluster=ClusterConfig(eps=0.03, min_size=150),
+    sampling=SamplingConfig(num_points=0),
 )
+#: points of an instance used for its final fit, and for the coarse fits of its hypotheses
+FIT_POINTS, COARSE_POINTS = 8000, 1500
 
 
 @dataclass(frozen=True)
@@ -168,6 +173,11 @@ def _plane_coords(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return np.stack([points @ a, points @ np.cross(n, a)], axis=1)
 
 
+def _cell_keys(cells: np.ndarray) -> np.ndarray:
+    """One int64 per 2-D integer cell ``(N, 2)`` (cells within +-2^31 of the origin)."""
+    return (cells[:, 0] << 32) + (cells[:, 1] & 0xFFFFFFFF)
+
+
 def footprint_area(xy: np.ndarray, cell: float = 0.02) -> float:
     """Area (m^2) of the ``cell``-sized squares that 2-D points ``(N, 2)`` occupy."""
     if len(xy) == 0:
@@ -221,15 +231,12 @@ def split_touching(
     if h.max() > 1.6 * template_height:
         top = h >= h.max() - 0.75 * template_height
         # the top bag's own sides lie under its footprint (within a cell): they stay with it
-        cell = 0.03
-        top_cells = {tuple(c) for c in np.floor(xy[top] / cell).astype(np.int64)}
-        cells = np.floor(xy / cell).astype(np.int64)
-        near = np.array(
-            [
-                any((c[0] + a, c[1] + b) in top_cells for a in (-1, 0, 1) for b in (-1, 0, 1))
-                for c in cells
-            ]
-        )
+        cells = np.floor(xy / 0.03).astype(np.int64)
+        top_keys = np.unique(_cell_keys(cells[top]))
+        near = np.zeros(len(points), dtype=bool)
+        for a in (-1, 0, 1):
+            for b in (-1, 0, 1):
+                near |= np.isin(_cell_keys(cells + np.array([a, b])), top_keys)
         top |= near
         layers = [top]
         rest = np.flatnonzero(~top)
@@ -287,15 +294,18 @@ def _split_footprint(
 
 
 def _full_resolution(
-    raw: np.ndarray, processed: np.ndarray, labels: np.ndarray, voxel: float
+    raw: np.ndarray, processed: np.ndarray, labels: np.ndarray, voxel: float, plane=None
 ) -> list[np.ndarray]:
-    """The raw points of each instance: those whose nearest processed point is in it."""
+    """The raw points of each instance: those whose nearest processed point is in it (only
+    points above the support plane are looked up, when it is given)."""
     from scipy.spatial import cKDTree
 
     keep = labels >= 0
     if not keep.any():
         return []
-    d, j = cKDTree(processed[keep]).query(raw, distance_upper_bound=max(voxel, 0.005))
+    if plane is not None:
+        raw = raw[plane.signed_distance(raw) > 0.5 * voxel]
+    d, j = cKDTree(processed[keep]).query(raw, distance_upper_bound=max(voxel, 0.005), workers=-1)
     lab = np.full(len(raw), -1)
     ok = np.isfinite(d)
     lab[ok] = labels[keep][j[ok]]
@@ -358,7 +368,7 @@ def locate(
     voxel = (preprocess_cfg or BAG_CELL).voxel.size
     pts = np.asarray(points, np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
-    full = _full_resolution(pts, seg.points, seg.labels, voxel)
+    full = _full_resolution(pts, seg.points, seg.labels, voxel, seg.plane)
     fitter = _TemplateFitter(tmpl)
     glob = None
     if cfg.method in ("ransac", "fgr"):
@@ -381,7 +391,11 @@ def locate(
             init = inits[0] if cfg.method == "dcdnet" else None
             inits = [glob.register(obs, tmpl, init=init).T_template_source]
         rng = np.random.default_rng(seed)
-        sub = obs if len(obs) <= 1500 else obs[rng.choice(len(obs), 1500, replace=False)]
+        sub = (
+            obs
+            if len(obs) <= COARSE_POINTS
+            else obs[rng.choice(len(obs), COARSE_POINTS, replace=False)]
+        )
         coarse = [fitter.fit(sub, init, (0.15, 0.05)) for init in inits]
         scores = [
             float((tree.query(sub @ T[:3, :3].T + T[:3, 3])[0] <= cfg.inlier_distance).mean())
@@ -392,8 +406,8 @@ def locate(
     parts = []  # (instance, observed points, T_bag_camera)
     for i, inst in enumerate(seg.instances):
         obs = full[i] if i < len(full) and len(full[i]) >= len(inst.points) else inst.points
-        if len(obs) > 8000:  # ICP cost grows with points; 8000 on a sack is plenty
-            obs = obs[np.random.default_rng(i).choice(len(obs), 8000, replace=False)]
+        if len(obs) > FIT_POINTS:  # ICP cost grows with the points; 8000 on a sack is plenty
+            obs = obs[np.random.default_rng(i).choice(len(obs), FIT_POINTS, replace=False)]
         masks = [np.ones(len(inst.points), dtype=bool)]
         if cfg.split:
             masks = split_touching(
