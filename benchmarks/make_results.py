@@ -42,6 +42,28 @@ NAMES = {
     "dcdnet": "DCDNet-Att",
 }
 COLS = ("mae_r", "rmse_r", "err_r", "mae_t", "rmse_t", "err_t")
+#: the paper's names for its rows
+PAPER_NAMES = {
+    "icp": "ICP",
+    "goicp": "Go-ICP",
+    "fgr": "FGR",
+    "pointnetlk": "PointNetLK",
+    "dcp": "DCP",
+    "fmr": "FMR",
+    "deepgmr": "DeepGMR",
+    "dcdnet": "DCDNet-Att",
+}
+#: the order of the sections: the paper's tables first, then what goes beyond it
+ORDER = (
+    "table5_clean",
+    "table6_noise",
+    "table2_unseen",
+    "table34_iterations",
+    "table1_attention",
+    "beyond_crop",
+    "beyond_partial",
+    "beyond_resampled",
+)
 
 
 def _name(spec: str) -> str:
@@ -54,10 +76,11 @@ def _fmt(values: list[float]) -> str:
 
 
 def experiments() -> list[tuple[str, dict[str, Any]]]:
-    out = []
-    for p in sorted(EXPERIMENTS.glob("*.yaml")):
-        out.append((p.stem, yaml.safe_load(p.read_text())))
-    return out
+    """(name, experiment) of every file in benchmarks/experiments/, in ORDER, others after."""
+    paths = sorted(EXPERIMENTS.glob("*.yaml"))
+    rank = {k: i for i, k in enumerate(ORDER)}
+    paths.sort(key=lambda p: (rank.get(p.stem, len(ORDER)), p.stem))
+    return [(p.stem, yaml.safe_load(p.read_text())) for p in paths]
 
 
 def _wall_time(weights_file: str, step: Any) -> str:
@@ -124,7 +147,7 @@ def bench_section(key: str, exp: dict[str, Any], paper: dict[str, Any]) -> list[
             "| method | MAE(R) | RMSE(R) | Error(R) | MAE(t) | RMSE(t) | Error(t) |",
             "|---|---:|---:|---:|---:|---:|---:|",
         ]
-        lines += [f"| *{_name(m)}* | {_fmt(v)} |" for m, v in table.items()]
+        lines += [f"| *{PAPER_NAMES.get(m, m)}* | {_fmt(v)} |" for m, v in table.items()]
     if exp.get("reported"):
         lines += ["", f"*{exp['reported']}*"]
     models = [

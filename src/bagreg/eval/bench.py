@@ -132,7 +132,7 @@ def run_benchmark(
         if progress and todo:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(todo), desc="+".join(s for s, _ in members), unit="pair")
+            bar = tqdm(total=len(todo), desc=", ".join(s for s, _ in members), unit="pair")
         files = {}
         for spec, (path, _, _, _) in rows.items():
             new = not path.exists()
