@@ -6,8 +6,9 @@ kind: bench
 protocol: resampled
 split: paper
 limit: 1000
-methods: [icp, goicp, fgr, ransac, ransac+icp, pointnetlk, fmr, dcp, deepgmr, dcdnet, dcdnet+icp]
-limits: {goicp: 100}
+# Go-ICP is left out: on partial views its untrimmed error never reaches the threshold and
+# its search ran past a minute on the first pair; it needs trimming set per protocol.
+methods: [icp, fgr, ransac, ransac+icp, pointnetlk, fmr, dcp, deepgmr, dcdnet, dcdnet+icp]
 # the shipped defaults (scripts/ship_weights.py says which training run each is)
 weights:
   dcdnet: src/bagreg/weights/dcdnet_cpu_clean.pt
