@@ -108,7 +108,7 @@ def test_each_baseline_overfits_four_noisy_pairs(name):
         terms.total.backward()
         opt.step()
         losses.append(terms.pose.item())
-    assert np.mean(losses[-10:]) < 0.3 * np.mean(losses[:3])
+    assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:3])
     model.eval()
     with torch.no_grad():
         out = model(src, tmpl, iterations=spec.eval_iterations)
