@@ -26,6 +26,7 @@ from bagreg.models.layers import (
     FP32Linear,
     PointMLP,
     SpatialAttention,
+    check_call,
     farthest_point_indices,
     knn_graph,
 )
@@ -274,12 +275,7 @@ class DCDNetAtt(nn.Module):
         (training only: the source placed by the true pose) is also encoded, for the
         feature-fitting loss; it goes through ``forward`` so that DDP sees every use.
         """
-        if source.dim() != 3 or source.shape[-1] != 3 or template.dim() != 3:
-            raise ValueError(
-                f"expected (B, N, 3) clouds, got {tuple(source.shape)} and {tuple(template.shape)}"
-            )
-        if iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {iterations}")
+        check_call(source, template, iterations)
         B, n = source.shape[:2]
         gx, gy = self.graphs(source), self.graphs(template)
         keys = None

@@ -25,7 +25,7 @@ from torch import nn
 
 from bagreg.errors import ConfigError
 from bagreg.geometry import weighted_procrustes
-from bagreg.models.layers import knn_graph
+from bagreg.models.layers import check_call, knn_graph
 from bagreg.models.pointnetlk import RegistrationOutput, _move
 
 
@@ -114,12 +114,7 @@ class DCP(nn.Module):
         detach_between: bool = True,
         aligned_source: torch.Tensor | None = None,
     ) -> RegistrationOutput:
-        if source.dim() != 3 or source.shape[-1] != 3 or template.dim() != 3:
-            raise ValueError(
-                f"expected (B, N, 3) clouds, got {tuple(source.shape)} and {tuple(template.shape)}"
-            )
-        if iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {iterations}")
+        check_call(source, template, iterations)
         B = source.shape[0]
         source, template = source.float(), template.float()
         gx, gy = knn_graph(source, self.cfg.k), knn_graph(template, self.cfg.k)  # rigid-invariant

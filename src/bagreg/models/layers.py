@@ -18,6 +18,16 @@ import torch
 from torch import nn
 
 
+def check_call(source: torch.Tensor, template: torch.Tensor, iterations: int) -> None:
+    """The checks every registration network's ``forward`` makes on its arguments."""
+    if source.dim() != 3 or source.shape[-1] != 3 or template.dim() != 3:
+        raise ValueError(
+            f"expected (B, N, 3) clouds, got {tuple(source.shape)} and {tuple(template.shape)}"
+        )
+    if iterations < 1:
+        raise ValueError(f"iterations must be >= 1, got {iterations}")
+
+
 def knn_graph(x: torch.Tensor, k: int) -> torch.Tensor:
     """Indices ``(B, N, k)`` of each point's ``k`` nearest points of ``x`` ``(B, N, C)``
     (itself included: its own edge carries ``x_i`` alone). Computed in float32, no gradient."""

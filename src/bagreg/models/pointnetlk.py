@@ -27,7 +27,7 @@ from torch import nn
 
 from bagreg.errors import ConfigError
 from bagreg.geometry import axis_angle_to_matrix
-from bagreg.models.layers import FP32Linear, PointMLP
+from bagreg.models.layers import FP32Linear, PointMLP, check_call
 
 
 class RegistrationOutput(NamedTuple):
@@ -144,12 +144,7 @@ class PointNetLK(nn.Module):
         detach_between: bool = True,
         aligned_source: torch.Tensor | None = None,
     ) -> RegistrationOutput:
-        if source.dim() != 3 or source.shape[-1] != 3 or template.dim() != 3:
-            raise ValueError(
-                f"expected (B, N, 3) clouds, got {tuple(source.shape)} and {tuple(template.shape)}"
-            )
-        if iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {iterations}")
+        check_call(source, template, iterations)
         with torch.autocast(source.device.type, enabled=False):
             return self._register(source.float(), template.float(), iterations, detach_between)
 
