@@ -66,9 +66,19 @@ ORDER = (
 )
 
 
-def _name(spec: str) -> str:
-    base, _, refine = spec.partition("+")
-    return NAMES.get(base, base) + (" + ICP" if refine else "")
+def _name(spec: str, labels: dict[str, str] | None = None) -> str:
+    """A row's name: the experiment's label of an instance (``dcdnet@noise``), else the
+    method's name with the instance label in brackets; `` + ICP`` for refined rows."""
+    instance, _, refine = spec.partition("+")
+    base, _, label = instance.partition("@")
+    name = (labels or {}).get(instance) or (
+        NAMES.get(base, base) + (f" ({label})" if label else "")
+    )
+    return name + (" + ICP" if refine else "")
+
+
+def _pairs_csv(folder: Path, spec: str) -> Path:
+    return folder / f"pairs_{spec.replace('+', '_').replace('@', '-')}.csv"
 
 
 def _fmt(values: list[float]) -> str:
@@ -134,7 +144,7 @@ def bench_section(key: str, exp: dict[str, Any], paper: dict[str, Any]) -> list[
             continue
         s = summ[spec]
         lines.append(
-            f"| {_name(spec)} | {s['n']} | {_fmt([s[c] for c in COLS])} | "
+            f"| {_name(spec, exp.get('labels'))} | {s['n']} | {_fmt([s[c] for c in COLS])} | "
             f"{100 * s['recall_r1_t001']:.1f}% | {s['time_ms']:.0f} |"
         )
     table = paper.get(exp.get("paper_table"), {})
@@ -151,7 +161,7 @@ def bench_section(key: str, exp: dict[str, Any], paper: dict[str, Any]) -> list[
     if exp.get("reported"):
         lines += ["", f"*{exp['reported']}*"]
     models = [
-        f"- {_name(spec)}: {_budget(meta.get('weights'))}"
+        f"- {_name(spec, exp.get('labels'))}: {_budget(meta.get('weights'))}"
         for spec, meta in prov["methods"].items()
         if meta.get("weights") and "+" not in spec
     ]
@@ -254,8 +264,8 @@ def render_headline() -> str:
         s = summ[spec]
         p = ref.get(spec)
         lines.append(
-            f"| {_name(spec)} | {s['n']} | {s['err_r']:.3f} | {s['err_t']:.4f} | "
-            f"{100 * s['recall_r1_t001']:.1f}% | {s['time_ms']:.0f} | "
+            f"| {_name(spec, exp.get('labels'))} | {s['n']} | {s['err_r']:.3f} | "
+            f"{s['err_t']:.4f} | {100 * s['recall_r1_t001']:.1f}% | {s['time_ms']:.0f} | "
             f"{f'*{p[2]:.3f}*' if p else ''} |"
         )
     lines.append(HEAD_END)
@@ -284,12 +294,12 @@ def plots() -> None:
         summ = json.loads((folder / "summary.json").read_text())
         fig, ax = plt.subplots(figsize=(6, 4))
         for spec in exp["methods"]:
-            path = folder / f"pairs_{spec.replace('+', '_')}.csv"
+            path = _pairs_csv(folder, spec)
             if spec not in summ or not path.exists():
                 continue
             with open(path) as f:
                 e = np.sort([float(r["err_r"]) for r in csv.DictReader(f)])
-            ax.plot(e, np.arange(1, len(e) + 1) / len(e), label=_name(spec))
+            ax.plot(e, np.arange(1, len(e) + 1) / len(e), label=_name(spec, exp.get("labels")))
         ax.set_xscale("log")
         ax.set_xlabel("isotropic rotation error (deg)")
         ax.set_ylabel("fraction of pairs")
@@ -300,11 +310,12 @@ def plots() -> None:
         fig.savefig(folder / "cdf.png", dpi=110)
         plt.close(fig)
         fig, ax = plt.subplots(figsize=(6, 4))
+        labels = exp.get("labels")
         for spec in exp["methods"]:
             if spec in summ:
                 s = summ[spec]
                 ax.scatter(s["time_ms"], s["err_r"])
-                ax.annotate(_name(spec), (s["time_ms"], s["err_r"]), fontsize=7)
+                ax.annotate(_name(spec, labels), (s["time_ms"], s["err_r"]), fontsize=7)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("time per pair (ms)")

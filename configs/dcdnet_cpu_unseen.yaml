@@ -20,5 +20,5 @@ optim:
   lr_gamma: 0.3
 train_iterations: 2
 eval_iterations: 6
-threads: 2
+threads: 1
 checkpoint_minutes: 5

@@ -23,5 +23,5 @@ optim:
   lr_gamma: 0.3
 train_iterations: 1
 eval_iterations: 1
-threads: 2
+threads: 1
 checkpoint_minutes: 5

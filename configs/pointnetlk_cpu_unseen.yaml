@@ -22,5 +22,5 @@ optim:
   lr_gamma: 0.3
 train_iterations: 5
 eval_iterations: 10
-threads: 2
+threads: 1
 checkpoint_minutes: 5

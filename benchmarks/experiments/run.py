@@ -57,12 +57,13 @@ def main() -> None:
             )
         )
         return
-    from bagreg.eval.bench import parse_method, run_benchmark
+    from bagreg.eval.bench import method_name, parse_method, run_benchmark
 
     options: dict[str, dict[str, Any]] = {}
+    exp_options = exp.get("options") or {}
     for spec in exp["methods"]:
-        name, _ = parse_method(spec)
-        opts = dict((exp.get("options") or {}).get(name, {}))
+        name, _ = parse_method(spec)  # an instance: "dcdnet" or "dcdnet@att_none"
+        opts = {**exp_options.get(method_name(name), {}), **exp_options.get(name, {})}
         if name in weights:
             opts["weights"] = weights[name]
         options[name] = opts

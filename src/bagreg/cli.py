@@ -243,7 +243,9 @@ def train_cmd(
 
 
 def _weights_options(specs: list[str]) -> dict[str, dict[str, str]]:
-    """``["dcp=w.pt", "d.pt"]`` -> ``{"dcp": {"weights": "w.pt"}, "dcdnet": {...}}``."""
+    """``["dcp=w.pt", "d.pt", "dcdnet@b=b.pt"]`` -> ``{"dcp": {"weights": "w.pt"}, "dcdnet":
+    {...}, "dcdnet@b": {...}}`` (an ``@label`` instance of ``--methods``)."""
+    from bagreg.eval.bench import method_name
     from bagreg.methods import METHODS, LearnedMethod
 
     options: dict[str, dict[str, str]] = {}
@@ -251,7 +253,7 @@ def _weights_options(specs: list[str]) -> dict[str, dict[str, str]]:
         name, sep, path = spec.partition("=")
         if not sep:
             name, path = "dcdnet", spec
-        cls = METHODS.get(name)
+        cls = METHODS.get(method_name(name))
         if cls is None or not issubclass(cls, LearnedMethod):
             learned = [n for n, c in METHODS.items() if issubclass(c, LearnedMethod)]
             raise BagregError(
@@ -265,7 +267,13 @@ def _weights_options(specs: list[str]) -> dict[str, dict[str, str]]:
 @app.command("bench")
 def bench_cmd(
     protocol: Annotated[str, typer.Option(help="Pair protocol: clean, noise, partial, crop, ...")],
-    methods: Annotated[str, typer.Option(help="Comma-separated methods, e.g. icp,dcdnet+icp.")],
+    methods: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated methods, e.g. icp,dcdnet+icp; dcdnet@a,dcdnet@b are two "
+            "instances of one method (give each its --weights)."
+        ),
+    ],
     split: Annotated[
         str, typer.Option(help="ModelNet40 split: paper, official, unseen.")
     ] = "paper",
@@ -274,8 +282,9 @@ def bench_cmd(
     weights: Annotated[
         list[str] | None,
         typer.Option(
-            help="Weights of a learned method: METHOD=FILE (repeat for several); a bare FILE "
-            "is for dcdnet. Without it, each method's shipped weights."
+            help="Weights of a learned method: METHOD=FILE (repeat for several; METHOD may "
+            "be an instance such as dcdnet@mine of --methods); a bare FILE is for dcdnet. "
+            "Without it, each method's shipped weights."
         ),
     ] = None,
     data_root: Annotated[Path | None, typer.Option(help="Data root (else BAGREG_DATA).")] = None,

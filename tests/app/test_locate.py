@@ -160,3 +160,18 @@ def test_locate_finds_touching_sacks_that_form_one_cluster():
     assert len(visible) == 6 and len(whole.bags) < len(res.bags) == 6
     assert {e.truth_id for e in errs} == visible
     assert all(e.position_mm < 20 and e.rotation_deg < 10 for e in errs)
+
+
+@pytest.mark.parametrize("fill,sag", [(1.0, 0.0), (0.88, 0.0), (0.9, 0.015)])
+def test_fill_fit_puts_an_under_filled_sack_back_on_its_seam_plane(fill, sag, rng):
+    from bagreg.app.locate import fit_fill
+
+    shape = get_template("cement_25kg")
+    top = Deformation(fill=fill, sag=sag).apply(shape, sample_sack_top(shape, 4000, rng))
+    top = top + rng.normal(0, 0.001, top.shape)
+    sunk = np.eye(4)
+    sunk[2, 3] = 0.008  # the frame ICP leaves: the observed top fitted 8 mm too low
+    T, f = fit_fill(top, sunk, shape)
+    assert abs(T[2, 3]) < 0.002  # back on the true seam plane, within 2 mm
+    assert f == pytest.approx(fill, abs=0.02)
+    np.testing.assert_allclose(T[:3, :3], np.eye(3))  # only the height changes

@@ -26,8 +26,21 @@ def test_benchmark_files_and_resume(tmp_path, modelnet_test):
 def test_method_specs():
     assert parse_method("dcdnet+icp") == ("dcdnet", True)
     assert parse_method("fgr") == ("fgr", False)
-    with pytest.raises(BagregError, match="unknown method"):
-        parse_method("icp+foo")
+    assert parse_method("dcdnet@att_none+icp") == ("dcdnet@att_none", True)
+    for bad in ("icp+foo", "foo@a", "dcdnet@", "dcdnet@a b"):
+        with pytest.raises(BagregError, match="unknown method"):
+            parse_method(bad)
+
+
+def test_labelled_instances_of_one_method_run_with_their_own_options(tmp_path, modelnet_test):
+    opts = {"icp@one": {"max_iterations": 1, "stages": [0.5]}}
+    s = run_benchmark("clean", ["icp", "icp@one"], tmp_path, limit=6, options=opts, progress=False)
+    assert list(s) == ["icp", "icp@one"]
+    assert (tmp_path / "pairs_icp-one.csv").exists()
+    prov = json.loads((tmp_path / "provenance.json").read_text())
+    assert prov["methods"]["icp@one"]["options"]["max_iterations"] == 1
+    assert prov["methods"]["icp"]["options"]["max_iterations"] == 60
+    assert s["icp@one"].err_r > s["icp"].err_r  # one ICP step is not sixty
 
 
 def test_per_method_limits_and_one_run_for_a_method_and_its_refinement(tmp_path, modelnet_test):

@@ -60,6 +60,11 @@ def test_checkpoint_resume_gives_identical_next_steps(tmp_path, modelnet_train):
     assert blob["step"] == 2 and blob["config"]["name"] == "resumed" and "git" in blob["env"]
     # a run stopped by its step limit validates first, so it leaves weights and a val row
     assert (first / "best.pt").is_file()
+    # best.pt records the iteration count that did best on validation, of those evaluated
+    meta = safe_load(first / "best.pt")["meta"]
+    rows = list(csv.DictReader(open(first / "val_iterations.csv")))
+    errs = [float(rows[0][f"err_r_{i}"]) for i in range(1, blob["config"]["eval_iterations"] + 1)]
+    assert meta["iterations"] == 1 + int(np.argmin(errs))
     assert (first / "val_log.csv").read_text().splitlines()[1].split(",")[:2] == ["0.001", "2"]
     train(tiny_config(tmp_path, "resumed", max_steps=4), resume=ckpt, quiet=True)
     a, b = losses(straight), losses(first)
@@ -73,6 +78,40 @@ def test_refuses_to_overwrite_a_run(tmp_path, modelnet_train):
     train(tiny_config(tmp_path, "r", max_steps=1), quiet=True)
     with pytest.raises(BagregError, match="--resume"):
         train(tiny_config(tmp_path, "r", max_steps=1), quiet=True)
+
+
+def test_fine_tuning_starts_from_the_given_weights(tmp_path, modelnet_train):
+    from bagreg.train.loop import train
+
+    first = train(tiny_config(tmp_path, "first", max_steps=2), quiet=True)
+    init = str(first / "best.pt")
+    # a learning rate of ~0 keeps the started-from weights: the fine-tuned run begins there
+    tuned = train(
+        tiny_config(
+            tmp_path,
+            "tuned",
+            max_steps=1,
+            init_weights=init,
+            optim={"batch_size": 4, "epochs": 1, "lr": 1e-12},
+        ),
+        quiet=True,
+    )
+    a = safe_load(first / "checkpoint.pt")["model"]
+    b = safe_load(tuned / "checkpoint.pt")["model"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], msg=k)
+    scratch = train(
+        tiny_config(
+            tmp_path, "scratch", max_steps=1, optim={"batch_size": 4, "epochs": 1, "lr": 1e-12}
+        ),
+        quiet=True,
+    )
+    c = safe_load(scratch / "checkpoint.pt")["model"]
+    assert any(not torch.allclose(a[k], c[k]) for k in a)  # without init_weights: random start
+    other = tiny_config(tmp_path, "other", max_steps=1, init_weights=init)
+    other = replace(other, model={**TINY_MODEL, "k": 4})
+    with pytest.raises(BagregError, match="another architecture"):
+        train(other, quiet=True)
 
 
 def _free_port() -> int:

@@ -14,6 +14,7 @@ import csv
 import hashlib
 import json
 import platform
+import re
 import time
 from dataclasses import asdict
 from datetime import UTC, datetime
@@ -38,13 +39,26 @@ PAIR_FIELDS = ("index", *PairMetrics._fields, "fitness")
 
 
 def parse_method(spec: str) -> tuple[str, bool]:
-    """``"dcdnet+icp"`` -> ``("dcdnet", True)``; unknown names raise with the valid ones."""
-    name, _, suffix = spec.partition("+")
-    if name not in METHODS or suffix not in ("", "icp"):
+    """``"dcdnet+icp"`` -> ``("dcdnet", True)``; ``"dcdnet@att_none"`` -> ``("dcdnet@att_none",
+    False)``: an ``@label`` names one configured instance of a method (its own options and
+    weights), so one run can compare several weights of one network. Unknown names raise with
+    the valid ones."""
+    instance, _, suffix = spec.partition("+")
+    name, at, label = instance.partition("@")
+    if name not in METHODS or suffix not in ("", "icp") or (at and not _LABEL.fullmatch(label)):
         raise BagregError(
-            f"unknown method {spec!r}; choose from {', '.join(METHODS)} (each optionally with +icp)"
+            f"unknown method {spec!r}; choose from {', '.join(METHODS)} (each optionally with "
+            "@label, a label of letters, digits, '_' or '-', and +icp)"
         )
-    return name, suffix == "icp"
+    return instance, suffix == "icp"
+
+
+def method_name(instance: str) -> str:
+    """The registry name of a method instance: ``"dcdnet@att_none"`` -> ``"dcdnet"``."""
+    return instance.partition("@")[0]
+
+
+_LABEL = re.compile(r"[A-Za-z0-9_-]+")
 
 
 def _sha256(path: Path) -> str:
@@ -121,10 +135,10 @@ def run_benchmark(
     for spec, name, refine in specs:
         groups.setdefault(name, []).append((spec, refine))
     for name, members in groups.items():
-        method = get_method(name, **options.get(name, {}))
+        method = get_method(method_name(name), **options.get(name, {}))
         rows = {}
         for spec, refine in members:
-            path = out_dir / f"pairs_{spec.replace('+', '_')}.csv"
+            path = out_dir / f"pairs_{spec.replace('+', '_').replace('@', '-')}.csv"
             n_m = min(n, (limits or {}).get(spec, n))
             rows[spec] = (path, n_m, _done(path), refine)
         todo = sorted({i for _, n_m, done, _ in rows.values() for i in range(n_m) if i not in done})
@@ -237,4 +251,4 @@ def summary_table(summaries: dict[str, MetricSummary], prov: dict[str, Any]) -> 
     return "\n".join(lines) + "\n"
 
 
-__all__ = ["parse_method", "run_benchmark", "summary_table"]
+__all__ = ["method_name", "parse_method", "run_benchmark", "summary_table"]

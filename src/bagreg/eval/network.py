@@ -3,11 +3,13 @@ pairs, after every iteration at once."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 from torch import nn
 
-from bagreg.data.protocols import PairProtocol, test_pair
+from bagreg.data.protocols import PairProtocol, RegistrationPair, test_pair
 from bagreg.eval.metrics import MetricSummary, pair_metrics, summarize
 
 
@@ -24,15 +26,28 @@ def evaluate_iterations(
 ) -> list[MetricSummary]:
     """Metric summaries after iteration 1, 2, ..., ``iterations`` on pairs ``0..limit-1`` of
     ``(shapes, protocol, seed)`` (one forward pass gives every iteration's pose)."""
+    n = len(shapes) if limit is None else min(limit, len(shapes))
+    return evaluate_pairs(
+        model, lambda i: test_pair(shapes, protocol, i, seed), n, iterations, batch_size, bf16
+    )
+
+
+@torch.no_grad()
+def evaluate_pairs(
+    model: nn.Module,
+    pair_at: Callable[[int], RegistrationPair],
+    n: int,
+    iterations: int,
+    batch_size: int = 32,
+    bf16: bool = True,
+) -> list[MetricSummary]:
+    """As ``evaluate_iterations``, on pairs ``pair_at(0..n-1)`` of any source (bag pairs)."""
     was_training = model.training
     model.eval()
-    n = len(shapes) if limit is None else min(limit, len(shapes))
     per_iter: list[list] = [[] for _ in range(iterations)]
     device = next(model.parameters()).device
     for start in range(0, n, batch_size):
-        pairs = [
-            test_pair(shapes, protocol, i, seed) for i in range(start, min(n, start + batch_size))
-        ]
+        pairs = [pair_at(i) for i in range(start, min(n, start + batch_size))]
         src = torch.from_numpy(np.stack([p.source for p in pairs])).to(device)
         tmpl = torch.from_numpy(np.stack([p.template for p in pairs])).to(device)
         with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):

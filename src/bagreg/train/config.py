@@ -12,9 +12,11 @@ from bagreg.models.zoo import get_spec, resolve_config
 
 @dataclass(frozen=True)
 class DataConfig:
-    #: ModelNet40 split of PROTOCOL.md: paper, official or unseen
+    #: ModelNet40 split of PROTOCOL.md: paper, official or unseen; or "bags": synthetic
+    #: template-vs-observed sack pairs (bagreg.data.bag_pairs), no ModelNet40 needed
     split: str = "paper"
-    #: pair protocol of PROTOCOL.md (clean, noise, partial, crop, resampled, ...)
+    #: pair protocol of PROTOCOL.md (clean, noise, partial, crop, resampled, ...); "bags"
+    #: with the bags split
     protocol: str = "clean"
     #: overrides of the protocol's fields, for example {noise_std: 0.02}
     protocol_overrides: dict[str, Any] = field(default_factory=dict)
@@ -25,6 +27,17 @@ class DataConfig:
     val_limit: int = 1000
     #: seed of the validation pairs (the test seed of PROTOCOL.md is separate)
     val_seed: int = 4321
+    #: training pairs per epoch of the bags split
+    bag_pairs: int = 4000
+
+    def __post_init__(self) -> None:
+        if (self.split == "bags") != (self.protocol == "bags"):
+            raise ConfigError(
+                "data.split 'bags' goes with data.protocol 'bags' (and only with it); "
+                f"got split {self.split!r}, protocol {self.protocol!r}"
+            )
+        if self.bag_pairs < 1:
+            raise ConfigError(f"data.bag_pairs must be >= 1, got {self.bag_pairs}")
 
 
 @dataclass(frozen=True)
@@ -62,6 +75,10 @@ class TrainConfig:
     train_iterations: int = 0
     eval_iterations: int = 0
     seed: int = 1234
+    #: start from the network weights of this file (a weights file or a training checkpoint of
+    #: the same architecture), fresh optimiser: fine-tuning, e.g. the noise model from the clean
+    #: one; "" starts from random weights. Ignored when a run is resumed.
+    init_weights: str = ""
     #: bf16 autocast on CPU (AMX); fp32 when false
     bf16: bool = True
     #: torch threads per process (0: leave torch's default)

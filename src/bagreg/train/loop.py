@@ -21,15 +21,22 @@ import numpy as np
 import torch
 
 from bagreg.config import to_dict
+from bagreg.data.bag_pairs import BagPairDataset, bag_protocol, validation_bag_pair
 from bagreg.data.modelnet import split_shapes
 from bagreg.data.pairs import PairDataset
-from bagreg.data.protocols import get_protocol
+from bagreg.data.protocols import RegistrationPair, get_protocol, test_pair
 from bagreg.errors import BagregError
-from bagreg.eval.network import evaluate_iterations
+from bagreg.eval.network import evaluate_pairs
 from bagreg.models.dcdnet import count_parameters
 from bagreg.models.losses import aligned_source, dcdnet_loss
 from bagreg.models.zoo import build_model
-from bagreg.train.checkpoint import atomic_save, environment, export_weights, safe_load
+from bagreg.train.checkpoint import (
+    atomic_save,
+    environment,
+    export_weights,
+    load_weights,
+    safe_load,
+)
 from bagreg.train.config import TrainConfig
 
 TRAIN_FIELDS = (
@@ -116,13 +123,28 @@ def train(
         (run / "config.json").write_text(json.dumps(to_dict(cfg), indent=2) + "\n")
 
     # Data: shapes of the split, pairs of the protocol made on the fly.
-    protocol = get_protocol(cfg.data.protocol, **cfg.data.protocol_overrides)
-    train_shapes, train_labels = split_shapes(cfg.data.split, "train", data_root)
-    if cfg.data.train_limit:
-        train_shapes = train_shapes[: cfg.data.train_limit]
-        train_labels = train_labels[: cfg.data.train_limit]
-    val_shapes, _ = split_shapes(cfg.data.split, "val", data_root)
-    dataset = PairDataset(train_shapes, protocol, cfg.seed, train_labels)
+    dataset: PairDataset | BagPairDataset
+    if cfg.data.split == "bags":  # synthetic sacks, made on the fly (bagreg.data.bag_pairs)
+        protocol = bag_protocol(**cfg.data.protocol_overrides)
+        dataset = BagPairDataset(cfg.data.bag_pairs, protocol, cfg.seed)
+        n_val = cfg.data.val_limit
+
+        def val_pair(i: int) -> RegistrationPair:
+            return validation_bag_pair(i, cfg.data.val_seed, protocol)
+
+    else:
+        protocol = get_protocol(cfg.data.protocol, **cfg.data.protocol_overrides)
+        train_shapes, train_labels = split_shapes(cfg.data.split, "train", data_root)
+        if cfg.data.train_limit:
+            train_shapes = train_shapes[: cfg.data.train_limit]
+            train_labels = train_labels[: cfg.data.train_limit]
+        val_shapes, _ = split_shapes(cfg.data.split, "val", data_root)
+        dataset = PairDataset(train_shapes, protocol, cfg.seed, train_labels)
+        n_val = min(cfg.data.val_limit, len(val_shapes))
+
+        def val_pair(i: int) -> RegistrationPair:
+            return test_pair(val_shapes, protocol, i, cfg.data.val_seed)
+
     per_rank = cfg.optim.batch_size // world
     batches_per_epoch = len(dataset) // cfg.optim.batch_size  # the last partial batch is dropped
 
@@ -132,6 +154,9 @@ def train(
     opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
     sched = torch.optim.lr_scheduler.StepLR(opt, cfg.optim.lr_step_epochs, cfg.optim.lr_gamma)
     epoch, batch_start, step, best, elapsed0 = 0, 0, 0, float("inf"), 0.0
+    if cfg.init_weights and resume is None:
+        init = load_weights(cfg.init_weights, expect=model.cfg, model_type=cfg.model_type)
+        model.load_state_dict(init.state_dict())
     if resume is not None:
         blob = safe_load(resume, dev)
         if blob.get("model_config") != to_dict(model.cfg):
@@ -195,30 +220,39 @@ def train(
         if rank:
             return
         epochs_done = int(epochs_done) if float(epochs_done).is_integer() else round(epochs_done, 3)
-        summ = evaluate_iterations(
-            model,
-            val_shapes,
-            protocol,
-            cfg.data.val_seed,
-            cfg.eval_iterations,
-            cfg.data.val_limit,
-            bf16=cfg.bf16,
-        )
+        summ = evaluate_pairs(model, val_pair, n_val, cfg.eval_iterations, bf16=cfg.bf16)
         final = summ[-1]
-        is_best = final.err_r < best
+        # the iteration count with the lowest validation error is the weights' own: best.pt
+        # is chosen by it, and records it (LearnedMethod then runs that many iterations)
+        k = int(np.argmin([s.err_r for s in summ]))
+        is_best = summ[k].err_r < best
         if is_best:
-            best = final.err_r
+            best = summ[k].err_r
             export_weights(
                 model,
                 run / "best.pt",
                 {
                     "epoch": epochs_done,
                     "step": step,
-                    "val": final.as_dict(),
+                    "val": summ[k].as_dict(),
+                    "iterations": k + 1,
+                    "iterations_note": (
+                        f"lowest validation Error(R) of 1..{len(summ)} iterations "
+                        f"({n_val} pairs)"
+                    ),
                     "config": to_dict(cfg),
                     "env": env,
                 },
             )
+        _append_csv(
+            run / "val_iterations.csv",
+            ("epoch", "step", *(f"err_r_{i + 1}" for i in range(len(summ)))),
+            {
+                "epoch": epochs_done,
+                "step": step,
+                **{f"err_r_{i + 1}": f"{s.err_r:.4f}" for i, s in enumerate(summ)},
+            },
+        )
         row = {
             "epoch": epochs_done,
             "step": step,
@@ -234,7 +268,8 @@ def train(
         if not quiet:
             print(
                 f"validation after epoch {epochs_done}: Error(R) {final.err_r:.3f} deg, Error(t) "
-                f"{final.err_t:.4f}, MAE(R) {final.mae_r:.3f}{' (best)' if is_best else ''}",
+                f"{final.err_t:.4f}, MAE(R) {final.mae_r:.3f}; lowest after {k + 1} "
+                f"iteration(s): {summ[k].err_r:.3f}{' (best)' if is_best else ''}",
                 flush=True,
             )
 

@@ -1,0 +1,28 @@
+# The paper's Table 1: the attention ablation (none, spatial S, channel C, S then C, C then S),
+# clean protocol. Each variant trained from scratch for the same short wall-clock budget on
+# this machine (configs/dcdnet_cpu_att_*.yaml, 8 minutes, one thread, two at a time), all
+# evaluated with the 2 iterations they were trained with:
+#   bash benchmarks/experiments/train_table1.sh 8
+#   .venv/bin/python benchmarks/experiments/run.py benchmarks/experiments/table1_attention.yaml
+title: "Table 1: attention ablation, ModelNet40, clean"
+kind: bench
+paper_table: table1
+protocol: clean
+split: paper
+limit: 1000
+methods: [dcdnet@none, dcdnet@s, dcdnet@c, dcdnet@s_c, dcdnet@c_s]
+labels:
+  dcdnet@none: "DCDNet, no attention"
+  dcdnet@s: "DCDNet, S (spatial)"
+  dcdnet@c: "DCDNet, C (channel)"
+  dcdnet@s_c: "DCDNet, S then C"
+  dcdnet@c_s: "DCDNet-Att, C then S (the paper's)"
+options:
+  dcdnet: {iterations: 2}
+weights:
+  dcdnet@none: training/dcdnet_cpu_att_none/best.pt
+  dcdnet@s: training/dcdnet_cpu_att_s/best.pt
+  dcdnet@c: training/dcdnet_cpu_att_c/best.pt
+  dcdnet@s_c: training/dcdnet_cpu_att_s_c/best.pt
+  dcdnet@c_s: training/dcdnet_cpu_att_c_s/best.pt
+out: benchmarks/results/table1_attention

@@ -1,0 +1,25 @@
+# DCDNet-Att, cpu preset, ModelNet40 paper split, RPM-Net's crop protocol (each cloud cropped to 70% by a random plane, noise 0.01, 717 points).
+# Fine-tuned from the clean model (init_weights: the network weights only, a fresh optimiser),
+# with the paper's feature-fitting term on: under noise and partial views the truly placed
+# source differs from the template, so the term is not zero. One thread (two trainings share
+# the two cores).
+#   bagreg train --config configs/dcdnet_cpu_crop.yaml --max-minutes M [--resume runs/dcdnet_cpu_crop/checkpoint.pt]
+name: dcdnet_cpu_crop
+preset: cpu
+init_weights: training/dcdnet_cpu_clean/best.pt
+loss:
+  feature_weight: 0.1
+data:
+  split: paper
+  protocol: crop
+  val_limit: 300
+optim:
+  lr: 0.0003
+  batch_size: 16
+  epochs: 12
+  lr_step_epochs: 4
+  lr_gamma: 0.3
+train_iterations: 3
+eval_iterations: 6
+threads: 1
+checkpoint_minutes: 5
