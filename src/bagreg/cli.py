@@ -65,6 +65,18 @@ def methods_cmd(
             else (f"unavailable: {r.reason}")
         )
         typer.echo(f"{r.name:<{width}}  {state:<10}  {r.description}")
+    from bagreg.methods import METHODS, LearnedMethod
+
+    extra = [
+        p.stem
+        for cls in METHODS.values()
+        if issubclass(cls, LearnedMethod)
+        for p in cls.shipped_weights()[1:]
+    ]
+    if extra:
+        typer.echo(
+            "\nalso shipped (pass by name, e.g. --weights " + extra[0] + "): " + ", ".join(extra)
+        )
 
 
 @app.command("register")
@@ -331,7 +343,10 @@ def locate_cmd(
     ] = None,
     pose_format: Annotated[str, typer.Option(help="json, ros, abb, kuka or ur.")] = "json",
     method: Annotated[str, typer.Option(help="icp, ransac, fgr or dcdnet (then ICP).")] = "icp",
-    weights: Annotated[Path | None, typer.Option(help="Weights for dcdnet.")] = None,
+    weights: Annotated[
+        Path | None,
+        typer.Option(help="Weights for --method dcdnet (default: the shipped bag model)."),
+    ] = None,
     tool_yaw: Annotated[float, typer.Option(help="Current tool yaw, degrees (base frame).")] = 0.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     out: Annotated[Path | None, typer.Option(help="Also write result.json there.")] = None,

@@ -25,6 +25,7 @@ from bagreg.data.bags import (
 from bagreg.errors import BagregError
 from bagreg.geometry import inverse, make_transform, transform_to_quaternion
 from bagreg.methods import get_method
+from bagreg.methods.learned import WEIGHTS_DIR
 from bagreg.preprocess import PreprocessConfig, preprocess
 from bagreg.preprocess.config import ClusterConfig, OutlierConfig, SamplingConfig, VoxelConfig
 
@@ -37,6 +38,12 @@ BAG_CELL = PreprocessConfig(
     cluster=ClusterConfig(eps=0.03, min_size=150),
     sampling=SamplingConfig(num_points=0),
 )
+#: ICP convergence (relative fitness, relative RMSE, iterations) of the coarse and final fits:
+#: on 8 synthetic scenes these gave the accuracy of (1e-7, 1e-7, 40) in ~60% of the time
+COARSE_CRITERIA = (1e-4, 1e-4, 15)
+FINAL_CRITERIA = (1e-5, 1e-5, 20)
+#: DCDNet-Att trained on template-vs-observed sack pairs (configs/dcdnet_cpu_bags.yaml)
+BAG_WEIGHTS = WEIGHTS_DIR / "dcdnet_cpu_bags.pt"
 #: points of an instance used for its final fit, and for the coarse fits of its hypotheses
 FIT_POINTS, COARSE_POINTS = 8000, 1500
 
@@ -45,7 +52,7 @@ FIT_POINTS, COARSE_POINTS = 8000, 1500
 class LocateConfig:
     #: registration of each instance: icp (from the plane/axes prior), ransac, fgr, dcdnet
     method: str = "icp"
-    #: weights for dcdnet
+    #: weights for dcdnet (default: the shipped bag model, ``BAG_WEIGHTS``)
     weights: str | None = None
     #: a point is an inlier when within this distance of the template surface, metres
     inlier_distance: float = 0.01
@@ -377,8 +384,15 @@ class _TemplateFitter:
             o3d.geometry.KDTreeSearchParamHybrid(4.0 * median_spacing(template), 20)
         )
 
-    def fit(self, points: np.ndarray, init: np.ndarray, stages: tuple[float, ...]) -> np.ndarray:
-        """``T_template_points`` refined from ``init``, one ICP run per stage (template radii)."""
+    def fit(
+        self,
+        points: np.ndarray,
+        init: np.ndarray,
+        stages: tuple[float, ...],
+        criteria: tuple[float, float, int] = (1e-7, 1e-7, 40),
+    ) -> np.ndarray:
+        """``T_template_points`` refined from ``init``, one ICP run per stage (template radii),
+        each until ``criteria`` (relative fitness, relative RMSE, iterations)."""
         import open3d as o3d
 
         reg = o3d.pipelines.registration
@@ -391,7 +405,7 @@ class _TemplateFitter:
                 f * self.radius,
                 T,
                 reg.TransformationEstimationPointToPlane(),
-                reg.ICPConvergenceCriteria(1e-7, 1e-7, 40),
+                reg.ICPConvergenceCriteria(*criteria),
             )
             if len(res.correspondence_set) >= 3:
                 T = np.asarray(res.transformation)
@@ -424,7 +438,14 @@ def locate(
     if cfg.method in ("ransac", "fgr"):
         glob = get_method(cfg.method)
     elif cfg.method == "dcdnet":
-        glob = get_method("dcdnet", weights=cfg.weights)
+        weights = cfg.weights
+        if weights is None and BAG_WEIGHTS.is_file():
+            weights = str(BAG_WEIGHTS)
+        elif weights is None:
+            warnings.append(
+                "no bag-trained DCDNet-Att weights are installed; using the ModelNet40 ones"
+            )
+        glob = get_method("dcdnet", weights=weights)
     elif cfg.method != "icp":
         raise BagregError(f"locate --method {cfg.method!r}: choose icp, ransac, fgr or dcdnet")
     from scipy.spatial import cKDTree
@@ -446,7 +467,7 @@ def locate(
             if len(obs) <= COARSE_POINTS
             else obs[rng.choice(len(obs), COARSE_POINTS, replace=False)]
         )
-        coarse = [fitter.fit(sub, init, (0.15, 0.05)) for init in inits]
+        coarse = [fitter.fit(sub, init, (0.15, 0.05), COARSE_CRITERIA) for init in inits]
         scores = [
             float((tree.query(sub @ T[:3, :3].T + T[:3, 3])[0] <= cfg.inlier_distance).mean())
             for T in coarse
@@ -487,7 +508,7 @@ def locate(
                 parts.append((i, obs[owner == j], T))
 
     for i, obs, T in parts:
-        T = fitter.fit(obs, T, (0.02,))
+        T = fitter.fit(obs, T, (0.02,), FINAL_CRITERIA)
         fill, tree_f, tmpl_f = 1.0, tree, tmpl
         if cfg.fit_fill and name in TEMPLATES:
             T, fill = fit_fill(obs, T, get_template(name))

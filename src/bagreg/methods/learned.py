@@ -65,6 +65,14 @@ class LearnedMethod(RegistrationMethod):
     requires: ClassVar[tuple[str, ...]] = ("torch",)
 
     @classmethod
+    def shipped_weights(cls) -> list[Path]:
+        """Every weights file shipped for this method (the default first)."""
+        others = sorted(
+            p for p in WEIGHTS_DIR.glob(f"{cls.name}_*.pt") if p != cls.default_weights()
+        )
+        return [p for p in [cls.default_weights(), *others] if p.is_file()]
+
+    @classmethod
     def default_weights(cls) -> Path:
         """The shipped weights file of this method (it may be absent)."""
         return WEIGHTS_DIR / f"{cls.name}_cpu_clean.pt"
@@ -84,7 +92,11 @@ class LearnedMethod(RegistrationMethod):
 
     def _weights_path(self) -> str:
         if self.weights is not None:
-            return str(self.weights)
+            w = str(self.weights)
+            shipped = WEIGHTS_DIR / f"{w}.pt"
+            if not Path(w).exists() and "/" not in w and shipped.is_file():
+                return str(shipped)  # a shipped file by name: dcdnet_cpu_noise
+            return w
         path = self.default_weights()
         if not path.is_file():
             raise BagregError(

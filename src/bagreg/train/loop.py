@@ -237,8 +237,7 @@ def train(
                     "val": summ[k].as_dict(),
                     "iterations": k + 1,
                     "iterations_note": (
-                        f"lowest validation Error(R) of 1..{len(summ)} iterations "
-                        f"({n_val} pairs)"
+                        f"lowest validation Error(R) of 1..{len(summ)} iterations ({n_val} pairs)"
                     ),
                     "config": to_dict(cfg),
                     "env": env,
