@@ -94,8 +94,18 @@ def run(method: str, scenes: int, split: bool = True) -> dict:
         "rotation_deg_median": float(np.median(r)) if len(r) else None,
         "rotation_deg_p95": float(np.percentile(r, 95)) if len(r) else None,
         "within_5mm_2deg": float(np.mean((p < 5) & (r < 2))) if len(p) else None,
+        "horizontal_mm_median": float(np.median(hor)) if hor else None,
+        "vertical_mm_median": float(np.median(ver)) if ver else None,
+        "vertical_abs_mm_median": float(np.median(np.abs(ver))) if ver else None,
+        "rejection_rate": rejected / max(rejected + located, 1),
         "time_ms_median": {k: statistics.median(v) for k, v in times.items()},
     }
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
 
 
 def main() -> None:
@@ -108,37 +118,70 @@ def main() -> None:
         action="store_true",
         help="also run each method without splitting touching bags",
     )
+    ap.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="methods run in this many processes at once (each with one torch thread); "
+        "their times then include the sharing of the cores",
+    )
     args = ap.parse_args()
-    rows = []
-    for m in args.methods.split(","):
-        for split in (True, False) if args.compare_split else (True,):
-            rows.append(run(m, args.scenes, split))
-        print(json.dumps(rows[-1]), flush=True)
+    runs = [
+        (m, split)
+        for m in args.methods.split(",")
+        for split in ((True, False) if args.compare_split else (True,))
+    ]
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(args.jobs, initializer=_one_thread) as pool:
+            futures = [pool.submit(run, m, args.scenes, split) for m, split in runs]
+            rows = [f.result() for f in futures]
+    else:
+        rows = [run(m, args.scenes, split) for m, split in runs]
+    for r in rows:
+        print(json.dumps(r), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
+    from bagreg.app.locate import BAG_WEIGHTS
+    from bagreg.train.checkpoint import git_revision
+
     meta = {
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         "scenes": args.scenes,
         "visible_threshold": VISIBLE,
         "match_distance_m": MATCH_M,
+        "git": git_revision(),
+        "jobs": args.jobs,
+        "dcdnet_weights": str(BAG_WEIGHTS.relative_to(BAG_WEIGHTS.parents[3]))
+        if BAG_WEIGHTS.is_file()
+        else None,
     }
     (args.out / "bm_bags.json").write_text(
         json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n"
     )
     lines = [
-        f"# Bag positioning on {args.scenes} synthetic scenes ({meta['date']})",
+        f"# Bag positioning on {args.scenes} synthetic scenes ({meta['date']}, git "
+        f"{meta['git']}, {args.jobs} process(es) at once)",
         "",
         "| method (+ICP) | recall (visible) | precision | confidently wrong | pos. median / "
-        "p95 (mm) | rot. median / p95 (deg) | within 5 mm & 2 deg | ms/scene |",
-        "|---|---|---|---|---|---|---|---|",
+        "p95 (mm) | horizontal / vertical median (mm) | rot. median / p95 (deg) | within 5 mm "
+        "& 2 deg | rejected | ms/scene (preprocess, register) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+
+        def f(key: str, spec: str, r=r) -> str:  # "-" where nothing was matched
+            return "-" if r[key] is None else format(r[key], spec)
+
+        t = r["time_ms_median"]
         lines.append(
             f"| {r['method']}{'' if r['split'] else ' (no split)'} | "
-            f"{r['recall_visible']:.3f} | {r['precision']:.3f} | "
-            f"{r['confidently_wrong']} | {r['position_mm_median']:.1f} / "
-            f"{r['position_mm_p95']:.1f} | {r['rotation_deg_median']:.2f} / "
-            f"{r['rotation_deg_p95']:.2f} | {r['within_5mm_2deg']:.3f} | "
-            f"{r['time_ms_median']['total']:.0f} |"
+            f"{r['recall_visible']:.3f} | {r['precision']:.3f} | {r['confidently_wrong']} | "
+            f"{f('position_mm_median', '.1f')} / {f('position_mm_p95', '.1f')} | "
+            f"{f('horizontal_mm_median', '.1f')} / {f('vertical_mm_median', '+.1f')} | "
+            f"{f('rotation_deg_median', '.2f')} / {f('rotation_deg_p95', '.2f')} | "
+            f"{f('within_5mm_2deg', '.3f')} | {r['rejection_rate']:.1%} | "
+            f"{t['total']:.0f} ({t['preprocess']:.0f}, {t['register']:.0f}) |"
         )
     (args.out / "bm_bags.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

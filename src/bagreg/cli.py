@@ -71,7 +71,8 @@ def methods_cmd(
         p.stem
         for cls in METHODS.values()
         if issubclass(cls, LearnedMethod)
-        for p in cls.shipped_weights()[1:]
+        for p in cls.shipped_weights()
+        if p != cls.default_weights()
     ]
     if extra:
         typer.echo(

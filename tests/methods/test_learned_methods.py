@@ -101,6 +101,21 @@ def test_missing_shipped_weights_say_what_to_do(monkeypatch, tmp_path):
         get_method("dcp").register(p, p)
 
 
+def test_shipped_weights_by_name_and_listed(monkeypatch, tmp_path):
+    w = _weights(tmp_path, "dcp")
+    named = tmp_path / "dcp_cpu_other.pt"
+    w.rename(named)
+    monkeypatch.setattr(learned, "WEIGHTS_DIR", tmp_path)
+    m = get_method("dcp", weights="dcp_cpu_other")
+    assert m._weights_path() == str(named)
+    assert get_method("dcp", weights="no_such_file")._weights_path() == "no_such_file"
+    with pytest.raises(BagregError, match="no_such_file"):
+        get_method("dcp", weights="no_such_file").register(_blob(), _blob())
+    assert learned.DCP.shipped_weights() == [named]  # no default here, one other
+    out = CliRunner().invoke(app, ["methods"]).output
+    assert "also shipped" in out and "dcp_cpu_other" in out
+
+
 def test_weights_of_another_network_are_refused(tmp_path):
     p = _blob()
     with pytest.raises(BagregError, match="weights of 'dcp', not of deepgmr"):
