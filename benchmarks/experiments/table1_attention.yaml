@@ -1,8 +1,8 @@
 # The paper's Table 1: the attention ablation (none, spatial S, channel C, S then C, C then S),
-# clean protocol. Each variant trained from scratch for the same short wall-clock budget on
-# this machine (configs/dcdnet_cpu_att_*.yaml, 8 minutes, one thread, two at a time), all
-# evaluated with the 2 iterations they were trained with:
-#   bash benchmarks/experiments/train_table1.sh 8
+# clean protocol. Each variant trained from scratch for the same short budget, 170 steps of
+# 16 pairs (configs/dcdnet_cpu_att_*.yaml, one thread), its last weights (final.pt) evaluated
+# with the 2 iterations it was trained with:
+#   bash benchmarks/experiments/train_table1.sh
 #   .venv/bin/python benchmarks/experiments/run.py benchmarks/experiments/table1_attention.yaml
 title: "Table 1: attention ablation, ModelNet40, clean"
 kind: bench
@@ -20,9 +20,9 @@ labels:
 options:
   dcdnet: {iterations: 2}
 weights:
-  dcdnet@none: training/dcdnet_cpu_att_none/best.pt
-  dcdnet@s: training/dcdnet_cpu_att_s/best.pt
-  dcdnet@c: training/dcdnet_cpu_att_c/best.pt
-  dcdnet@s_c: training/dcdnet_cpu_att_s_c/best.pt
-  dcdnet@c_s: training/dcdnet_cpu_att_c_s/best.pt
+  dcdnet@none: training/dcdnet_cpu_att_none/final.pt
+  dcdnet@s: training/dcdnet_cpu_att_s/final.pt
+  dcdnet@c: training/dcdnet_cpu_att_c/final.pt
+  dcdnet@s_c: training/dcdnet_cpu_att_s_c/final.pt
+  dcdnet@c_s: training/dcdnet_cpu_att_c_s/final.pt
 out: benchmarks/results/table1_attention

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Trains the five attention variants of Table 1 (configs/dcdnet_cpu_att_*.yaml) from scratch,
 # each for the same number of optimiser steps (the configs' max_steps), one after another,
-# then copies each run's best.pt, config and logs to training/<name>/. A run with a checkpoint
-# is resumed (exactly: the same batches as an uninterrupted run) up to the step budget.
+# then exports each run's last weights (final.pt: at an equal step budget the last weights
+# are compared, not the best validated ones) and copies them with the config and logs to
+# training/<name>/. A run with a checkpoint is resumed (exactly: the same batches as an
+# uninterrupted run) up to the step budget.
 #   bash benchmarks/experiments/train_table1.sh [variants...]
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -26,7 +28,9 @@ for v in ${VARIANTS[@]}; do
     "$BIN/bagreg" train --config "configs/$name.yaml" "${resume[@]}" >> "runs/$name.out" 2>&1
   fi
   mkdir -p "training/$name"
-  cp "runs/$name/best.pt" "runs/$name/config.json" "runs/$name/train_log.csv" \
+  "$BIN/python" -c "import sys; from bagreg.train.checkpoint import export_final_weights as e; e(*sys.argv[1:])" \
+    "runs/$name/checkpoint.pt" "training/$name/final.pt"
+  cp "runs/$name/config.json" "runs/$name/train_log.csv" \
     "runs/$name/val_log.csv" "runs/$name.out" "training/$name/"
   [ -f "runs/$name/val_iterations.csv" ] && cp "runs/$name/val_iterations.csv" "training/$name/"
   tail -n 1 "runs/$name/val_log.csv"

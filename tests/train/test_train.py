@@ -114,6 +114,23 @@ def test_fine_tuning_starts_from_the_given_weights(tmp_path, modelnet_train):
         train(other, quiet=True)
 
 
+def test_final_weights_are_the_last_checkpoint_validated(tmp_path, modelnet_train):
+    from bagreg.train.checkpoint import export_final_weights
+    from bagreg.train.loop import train
+
+    run = train(tiny_config(tmp_path, "f", max_steps=3), quiet=True)
+    meta = export_final_weights(run / "checkpoint.pt", tmp_path / "final.pt")
+    assert meta["step"] == 3 and meta["final"]
+    final = load_weights(tmp_path / "final.pt")
+    last = safe_load(run / "checkpoint.pt")["model"]
+    for k, v in final.state_dict().items():
+        torch.testing.assert_close(v, last[k])
+    log = run / "val_log.csv"
+    log.write_text("\n".join(log.read_text().splitlines()[:1] + ["1,2," + "0," * 10 + "1"]))
+    with pytest.raises(BagregError, match="validate these weights first"):
+        export_final_weights(run / "checkpoint.pt", tmp_path / "final2.pt")
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
