@@ -175,3 +175,21 @@ def test_fill_fit_puts_an_under_filled_sack_back_on_its_seam_plane(fill, sag, rn
     assert abs(T[2, 3]) < 0.002  # back on the true seam plane, within 2 mm
     assert f == pytest.approx(fill, abs=0.02)
     np.testing.assert_allclose(T[:3, :3], np.eye(3))  # only the height changes
+
+
+def test_locate_with_dcdnet_uses_the_bag_weights_or_says_so(monkeypatch, tmp_path):
+    import bagreg.app.locate as loc
+
+    scene = render_scene(1, ONE_BAG)
+    T_true = scene.T_base_world @ scene.bags[0].T_world_bag
+    for bag_weights in (loc.BAG_WEIGHTS, tmp_path / "absent.pt"):
+        monkeypatch.setattr(loc, "BAG_WEIGHTS", bag_weights)
+        res = locate(
+            _cloud(scene), "cement_25kg", scene.T_base_camera, loc.LocateConfig(method="dcdnet")
+        )
+        assert len(res.bags) == 1
+        bag = res.bags[0]
+        assert np.linalg.norm(bag.T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.005
+        assert object_symmetric_err_r(bag.T_frame_bag[:3, :3], T_true[:3, :3], SACK_SYMMETRIES) < 1
+        fell_back = any("bag-trained" in w for w in res.warnings)
+        assert fell_back == (not bag_weights.is_file())
