@@ -126,7 +126,7 @@ def test_final_weights_are_the_last_checkpoint_validated(tmp_path, modelnet_trai
     for k, v in final.state_dict().items():
         torch.testing.assert_close(v, last[k])
     log = run / "val_log.csv"
-    log.write_text("\n".join(log.read_text().splitlines()[:1] + ["1,2," + "0," * 10 + "1"]))
+    log.write_text("\n".join([*log.read_text().splitlines()[:1], "1,2," + "0," * 10 + "1"]))
     with pytest.raises(BagregError, match="validate these weights first"):
         export_final_weights(run / "checkpoint.pt", tmp_path / "final2.pt")
 
