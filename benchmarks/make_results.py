@@ -114,7 +114,8 @@ def _budget(w: dict[str, Any] | None) -> str:
     return (
         f"`{w['file']}` (sha256 {w['sha256'][:12]}{origin}): `{cfg.get('name', '?')}`, "
         f"{cfg.get('model_type', 'dcdnet')} `{cfg.get('preset', '?')}` preset, "
-        f"best validation after {epochs} epochs ({w.get('trained_steps')} steps of "
+        f"{'last weights' if w.get('final') else 'best validation'} after {epochs} epochs "
+        f"({w.get('trained_steps')} steps of "
         f"{(cfg.get('optim') or {}).get('batch_size', '?')} pairs"
         f"{_wall_time((w.get('shipped') or {}).get('from', w['file']), w.get('trained_steps'))}"
         f", CPU {env.get('machine', '')} "

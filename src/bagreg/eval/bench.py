@@ -81,6 +81,7 @@ def _weights_provenance(method: RegistrationMethod) -> dict[str, Any] | None:
         "trained_epochs": meta.get("epoch"),
         "trained_steps": meta.get("step"),
         "iterations_chosen_on_validation": meta.get("iterations"),
+        "final": bool(meta.get("final", False)),
         "shipped": meta.get("shipped"),
         "training_env": meta.get("env"),
     }
