@@ -139,11 +139,22 @@ def main() -> None:
             rows = [f.result() for f in futures]
     else:
         rows = [run(m, args.scenes, split) for m, split in runs]
+    from bagreg.train.checkpoint import git_revision
+
+    stamp = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_revision()}
     for r in rows:
+        r.update(stamp)
         print(json.dumps(r), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
+    # rows of other methods from an earlier run on the same scenes are kept (one report,
+    # methods run at different times: each row says when and at which revision)
+    old_file = args.out / "bm_bags.json"
+    if old_file.exists():
+        old = json.loads(old_file.read_text())
+        if old["meta"]["scenes"] == args.scenes:
+            done = {(r["method"], r["split"]) for r in rows}
+            rows = [r for r in old["rows"] if (r["method"], r["split"]) not in done] + rows
     from bagreg.app.locate import BAG_WEIGHTS
-    from bagreg.train.checkpoint import git_revision
 
     meta = {
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -160,8 +171,11 @@ def main() -> None:
         json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n"
     )
     lines = [
-        f"# Bag positioning on {args.scenes} synthetic scenes ({meta['date']}, git "
-        f"{meta['git']}, {args.jobs} process(es) at once)",
+        f"# Bag positioning on {args.scenes} synthetic scenes",
+        "",
+        f"Written {meta['date']} (git {meta['git']}); each row's run: "
+        + "; ".join(f"{r['method']} {r.get('date', '?')} git {r.get('git', '?')}" for r in rows)
+        + f". Last run: {args.jobs} process(es) at once.",
         "",
         "| method (+ICP) | recall (visible) | precision | confidently wrong | pos. median / "
         "p95 (mm) | horizontal / vertical median (mm) | rot. median / p95 (deg) | within 5 mm "
