@@ -126,6 +126,10 @@ def main() -> None:
         "their times then include the sharing of the cores",
     )
     args = ap.parse_args()
+    from bagreg.train.checkpoint import git_revision
+
+    # when the runs started, and the code they ran
+    stamp = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_revision()}
     runs = [
         (m, split)
         for m in args.methods.split(",")
@@ -139,9 +143,6 @@ def main() -> None:
             rows = [f.result() for f in futures]
     else:
         rows = [run(m, args.scenes, split) for m, split in runs]
-    from bagreg.train.checkpoint import git_revision
-
-    stamp = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_revision()}
     for r in rows:
         r.update(stamp)
         print(json.dumps(r), flush=True)
