@@ -30,7 +30,8 @@ def test_ransac_is_repeatable(modelnet_test):
     )
     a = get_method("ransac", seed=3).register(src, tmpl).T_template_source
     b = get_method("ransac", seed=3).register(src, tmpl).T_template_source
-    np.testing.assert_array_equal(a, b)
+    # the same hypothesis both times; Open3D's threaded sums may differ in the last bits
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
 
 
 def test_goicp_recovers_a_large_rotation_globally(modelnet_test):
