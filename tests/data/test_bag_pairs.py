@@ -83,16 +83,7 @@ def test_training_on_bag_pairs_needs_no_modelnet(tmp_path, monkeypatch):
         {
             "name": "bags",
             "out_root": str(tmp_path),
-            "model": {
-                "num_points": 64,
-                "k": 8,
-                "edge_channels": 16,
-                "emb_channels": 32,
-                "bottleneck_channels": 64,
-                "qk_channels": 8,
-                "attention_keys": 16,
-                "head_channels": [32],
-            },
+            "preset": "tiny",  # 64 points
             "data": {
                 "split": "bags",
                 "protocol": "bags",
