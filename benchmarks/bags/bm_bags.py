@@ -140,43 +140,48 @@ def main() -> None:
 
         with ProcessPoolExecutor(args.jobs, initializer=_one_thread) as pool:
             futures = [pool.submit(run, m, args.scenes, split) for m, split in runs]
-            rows = [f.result() for f in futures]
-    else:
-        rows = [run(m, args.scenes, split) for m, split in runs]
+            rows = [{**f.result(), **stamp} for f in futures]
+        write_report(args.out, args.scenes, args.jobs, rows)
+    else:  # each method's row is written as soon as it is done
+        for m, split in runs:
+            write_report(args.out, args.scenes, 1, [{**run(m, args.scenes, split), **stamp}])
+
+
+def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
+    """Writes bm_bags.json and bm_bags.md in ``out``: ``rows`` plus the rows of other methods
+    that an earlier run on the same scenes left there (each row says when and at which
+    revision it ran)."""
+    from bagreg.train.checkpoint import git_revision
+
     for r in rows:
-        r.update(stamp)
         print(json.dumps(r), flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    # rows of other methods from an earlier run on the same scenes are kept (one report,
-    # methods run at different times: each row says when and at which revision)
-    old_file = args.out / "bm_bags.json"
+    out.mkdir(parents=True, exist_ok=True)
+    old_file = out / "bm_bags.json"
     if old_file.exists():
         old = json.loads(old_file.read_text())
-        if old["meta"]["scenes"] == args.scenes:
+        if old["meta"]["scenes"] == scenes:
             done = {(r["method"], r["split"]) for r in rows}
             rows = [r for r in old["rows"] if (r["method"], r["split"]) not in done] + rows
     from bagreg.app.locate import BAG_WEIGHTS
 
     meta = {
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "scenes": args.scenes,
+        "scenes": scenes,
         "visible_threshold": VISIBLE,
         "match_distance_m": MATCH_M,
         "git": git_revision(),
-        "jobs": args.jobs,
+        "jobs": jobs,
         "dcdnet_weights": str(BAG_WEIGHTS.relative_to(BAG_WEIGHTS.parents[3]))
         if BAG_WEIGHTS.is_file()
         else None,
     }
-    (args.out / "bm_bags.json").write_text(
-        json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n"
-    )
+    (out / "bm_bags.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     lines = [
-        f"# Bag positioning on {args.scenes} synthetic scenes",
+        f"# Bag positioning on {scenes} synthetic scenes",
         "",
         f"Written {meta['date']} (git {meta['git']}); each row's run: "
         + "; ".join(f"{r['method']} {r.get('date', '?')} git {r.get('git', '?')}" for r in rows)
-        + f". Last run: {args.jobs} process(es) at once.",
+        + f". Last run: {jobs} process(es) at once.",
         "",
         "| method (+ICP) | recall (visible) | precision | confidently wrong | pos. median / "
         "p95 (mm) | horizontal / vertical median (mm) | rot. median / p95 (deg) | within 5 mm "
@@ -198,7 +203,7 @@ def main() -> None:
             f"{f('within_5mm_2deg', '.3f')} | {r['rejection_rate']:.1%} | "
             f"{t['total']:.0f} ({t['preprocess']:.0f}, {t['register']:.0f}) |"
         )
-    (args.out / "bm_bags.md").write_text("\n".join(lines) + "\n")
+    (out / "bm_bags.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
