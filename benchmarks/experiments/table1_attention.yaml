@@ -1,7 +1,7 @@
 # The paper's Table 1: the attention ablation (none, spatial S, channel C, S then C, C then S),
 # clean protocol. Each variant trained from scratch for the same short budget, 170 steps of
 # 16 pairs (configs/dcdnet_cpu_att_*.yaml, one thread), its last weights (final.pt) evaluated
-# with the 2 iterations it was trained with, on the first 300 test pairs (time was short):
+# with the 2 iterations it was trained with:
 #   bash benchmarks/experiments/train_table1.sh
 #   .venv/bin/python benchmarks/experiments/run.py benchmarks/experiments/table1_attention.yaml
 title: "Table 1: attention ablation, ModelNet40, clean"
@@ -9,7 +9,7 @@ kind: bench
 paper_table: table1
 protocol: clean
 split: paper
-limit: 300
+limit: 1000
 methods: [dcdnet@none, dcdnet@s, dcdnet@c, dcdnet@s_c, dcdnet@c_s]
 labels:
   dcdnet@none: "DCDNet, no attention"

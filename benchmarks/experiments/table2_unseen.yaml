@@ -2,13 +2,12 @@
 # (the `unseen` split's training part) and tested on the shapes of labels 20-39.
 #   train each: bagreg train --config configs/<method>_cpu_unseen.yaml
 #   .venv/bin/python benchmarks/experiments/run.py benchmarks/experiments/table2_unseen.yaml
-# The first 500 test pairs (of 1266 test shapes): the session that ran it was short of time.
 title: "Table 2: ModelNet40, unseen categories"
 kind: bench
 paper_table: table2
 protocol: clean
 split: unseen
-limit: 500
+limit: 1000
 methods: [icp, goicp, fgr, ransac, pointnetlk, fmr, dcp, deepgmr, dcdnet, dcdnet+icp]
 limits: {goicp: 100}
 weights:
