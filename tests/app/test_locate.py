@@ -162,19 +162,100 @@ def test_locate_finds_touching_sacks_that_form_one_cluster():
     assert all(e.position_mm < 20 and e.rotation_deg < 10 for e in errs)
 
 
-@pytest.mark.parametrize("fill,sag", [(1.0, 0.0), (0.88, 0.0), (0.9, 0.015)])
-def test_fill_fit_puts_an_under_filled_sack_back_on_its_seam_plane(fill, sag, rng):
-    from bagreg.app.locate import fit_fill
+@pytest.mark.parametrize(
+    "fill,sag,twist,dent",
+    [
+        (1.0, 0.0, 0.0, 0.0),
+        (0.88, 0.0, 0.0, 0.0),
+        (0.9, 0.015, -0.03, 0.0),
+        (0.95, 0.01, 0.02, 0.02),
+    ],
+)
+def test_sack_fit_recovers_pose_and_shape_of_a_deformed_half_seen_sack(fill, sag, twist, dent, rng):
+    """The sack's own surface model, with fill, sag and twist free, puts the frame back on
+    the undeformed sack from a rigid fit 5 mm and 1 deg off, though a neighbour hides one
+    side (where a rigid template slides sideways) and a 2 cm dent pulls at the surface."""
+    from bagreg.app.sack_fit import fit_sack
+    from bagreg.geometry import euler_to_matrix, make_transform
 
     shape = get_template("cement_25kg")
-    top = Deformation(fill=fill, sag=sag).apply(shape, sample_sack_top(shape, 4000, rng))
+    dents = np.array([[0.1, -0.05, 0.08, dent]]) if dent else np.zeros((0, 4))
+    deform = Deformation(fill=fill, sag=sag, twist=twist, dents=dents)
+    top = deform.apply(shape, sample_sack_top(shape, 5000, rng))
+    top = top[top[:, 1] > -0.12]  # a neighbour hides one side
     top = top + rng.normal(0, 0.001, top.shape)
-    sunk = np.eye(4)
-    sunk[2, 3] = 0.008  # the frame ICP leaves: the observed top fitted 8 mm too low
-    T, f = fit_fill(top, sunk, shape)
-    assert abs(T[2, 3]) < 0.002  # back on the true seam plane, within 2 mm
-    assert f == pytest.approx(fill, abs=0.02)
-    np.testing.assert_allclose(T[:3, :3], np.eye(3))  # only the height changes
+    off = make_transform(
+        euler_to_matrix(np.array([1.0, -0.5, 0.5]), "ZYX"), np.array([0.005, -0.004, 0.005])
+    )
+    fit = fit_sack(top, off, shape)
+    assert np.abs(fit.T_bag_obs[:3, 3]).max() < (0.003 if dent else 0.002)
+    assert object_symmetric_err_r(fit.T_bag_obs[:3, :3], np.eye(3), SACK_SYMMETRIES[:1]) < 0.3
+    assert fit.fill == pytest.approx(fill, abs=0.03)
+    assert fit.sag == pytest.approx(sag, abs=0.004)
+    assert fit.twist == pytest.approx(twist, abs=0.01)
+
+
+def test_sack_fit_keeps_the_rigid_fit_when_only_the_flat_crown_is_seen(rng):
+    from bagreg.app.sack_fit import fit_sack
+
+    shape = get_template("cement_25kg")
+    top = sample_sack_top(shape, 3000, rng)
+    crown = top[top[:, 2] > 0.95 * shape.height]
+    start = np.eye(4)
+    start[0, 3] = 0.01
+    fit = fit_sack(crown, start, shape)
+    np.testing.assert_array_equal(fit.T_bag_obs, start)
+    assert fit.fill == 1.0
+
+
+def test_depth_index_tells_free_space_from_what_lies_behind():
+    """A wall seen 2 m away: points in front of it along the same rays are in free space
+    (the camera would have seen them instead), points behind it or off the seen rays not."""
+    from bagreg.app.locate import DepthIndex
+
+    g = np.linspace(-0.2, 0.2, 81)
+    u, v = np.meshgrid(g, g)
+    wall = np.stack([u.ravel() * 2.0, v.ravel() * 2.0, np.full(u.size, 2.0)], axis=1)
+    index = DepthIndex(wall, 0.01)
+    rays = wall[::7] / 2.0
+    assert index.hidden_fraction(rays * 1.5, 0.03) == 1.0
+    assert index.hidden_fraction(rays * 1.99, 0.03) == 0.0  # within the margin
+    assert index.hidden_fraction(rays * 2.5, 0.03) == 0.0
+    aside = np.array([[1.0, 1.0, 1.0]])  # a direction the camera did not see
+    assert index.hidden_fraction(aside, 0.03) == 0.0
+
+
+def test_rendered_depth_is_unbiased_on_slopes():
+    """A pixel reports the depth of its centre ray: the points of an undeformed sack, with
+    the sensor's noise off, lie on its surface on the crown and the slopes alike (taking
+    whichever surface sample fell into a pixel biased slopes 2-3 mm toward the camera)."""
+    from bagreg.data.scenes import CameraModel, SceneConfig
+    from bagreg.geometry import inverse
+
+    cam = CameraModel(noise_at_1m=0.0, quantisation=1e-6, flying_fraction=0.0)
+    cfg = SceneConfig(bags=(1, 1), deformation=0.0, templates=("cement_25kg",))
+    scene = render_scene(4, cfg, cam)
+    pts = _cloud(scene)
+    T_bag_camera = inverse(inverse(scene.T_world_camera) @ scene.bags[0].T_world_bag)
+    b = pts @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]
+    shape = get_template("cement_25kg")
+    q = shape.top_height(b[:, 0], b[:, 1])
+    on = (q > 0.3 * shape.height) & (np.abs(b[:, 2] - q) < 0.02)
+    slope = on & (q < 0.8 * shape.height)
+    assert slope.sum() > 500
+    assert abs(np.median(b[slope, 2] - q[slope])) < 0.0003
+
+
+def test_flying_pixels_lie_between_the_two_sides_of_an_edge():
+    """Every flying pixel mixes the depths across its edge: none rises above the sacks."""
+    from bagreg.data.scenes import CameraModel, SceneConfig
+
+    cam = CameraModel(noise_at_1m=0.0, quantisation=1e-6, flying_fraction=1.0)
+    scene = render_scene(2, SceneConfig(second_layer_probability=0.0), cam)
+    pts = _cloud(scene)
+    world = pts @ scene.T_world_camera[:3, :3].T + scene.T_world_camera[:3, 3]
+    tallest = get_template(scene.bags[0].template).height
+    assert world[:, 2].max() < tallest + 0.01
 
 
 def test_locate_with_dcdnet_uses_the_bag_weights_or_says_so(monkeypatch, tmp_path):

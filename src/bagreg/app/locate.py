@@ -15,10 +15,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from bagreg.app.sack_fit import fit_sack
 from bagreg.data.bags import (
     SACK_SYMMETRIES,
     TEMPLATES,
-    SackShape,
     get_template,
     template_cloud,
 )
@@ -46,6 +46,10 @@ FINAL_CRITERIA = (1e-5, 1e-5, 20)
 BAG_WEIGHTS = WEIGHTS_DIR / "dcdnet_cpu_bags.pt"
 #: points of an instance used for its final fit, and for the coarse fits of its hypotheses
 FIT_POINTS, COARSE_POINTS = 8000, 1500
+#: points of a sack for the fit of its shape and pose (on 30 scenes 3000 were as good as 8000)
+SACK_FIT_POINTS = 3000
+#: a fitted bag's surface more than this in front of what the camera saw is in free space
+FREE_SPACE_MARGIN = 0.03
 
 
 @dataclass(frozen=True)
@@ -61,12 +65,16 @@ class LocateConfig:
     #: ... and bags that cover less than this fraction of the template (a fragment, or a
     #: bag mostly hidden under others): too little evidence for a pose to act on
     min_coverage: float = 0.25
+    #: ... and bags whose fitted surface would hide more than this fraction of what the
+    #: camera saw behind it (the template placed over visible pallet or other bags: a
+    #: fit slid off a partly seen bag)
+    max_free_space: float = 0.12
     #: the tool's current yaw in the base frame, degrees: of a sack's two equivalent poses,
     #: the one whose x axis is closest to it is reported
     tool_yaw_deg: float = 0.0
-    #: fit each sack's fill level (an under-filled sack's top lies lower; without this its
-    #: frame sinks below the seam plane by up to the fill deficit times the crown height)
-    fit_fill: bool = True
+    #: fit each sack's fill, sag and twist with its pose (``sack_fit.fit_sack``): a rigid
+    #: template fit on a deformed sack is pulled off its frame by several millimetres
+    fit_shape: bool = True
     #: points sampled on a named template
     template_points: int = 4096
     #: split instances that hold several touching bags (side by side, or one on others)
@@ -88,6 +96,11 @@ class LocatedBag(NamedTuple):
     #: the sack's fitted fill level (its top's height over the template's; 1 for templates
     #: that are not sacks, or when too little of the profile was seen to tell)
     fill: float = 1.0
+    #: the fraction of the template that the observed points cover at the fitted pose
+    coverage: float = 1.0
+    #: the fraction of the fitted bag's surface that would lie in front of what the camera
+    #: saw along the same rays (0 for a consistent fit; see ``LocateConfig.max_free_space``)
+    free_space: float = 0.0
 
 
 class Rejected(NamedTuple):
@@ -122,6 +135,8 @@ class LocateResult(NamedTuple):
                 "num_points": b.num_points,
                 "template": b.template,
                 "fill": b.fill,
+                "coverage": b.coverage,
+                "free_space": b.free_space,
             }
             if pose_format != "json":
                 entry["pose"] = {pose_format: to_pose_format(b.T_frame_bag, pose_format)}
@@ -313,43 +328,6 @@ def _split_footprint(
     return labels
 
 
-def fit_fill(
-    obs: np.ndarray, T_bag_obs: np.ndarray, shape: SackShape, fill_range=(0.75, 1.1)
-) -> tuple[np.ndarray, float]:
-    """Corrects the height of a fitted sack for its fill level and sag: ``(T_bag_obs, fill)``.
-
-    ICP lays the template on the observed top surface; an under-filled sack's top is lower
-    than the template's (by up to the fill deficit times the crown height) and a sagging one's
-    ends are, so the fitted frame sinks below the true seam plane. With the fit's horizontal
-    pose kept, the observed heights ``z`` over the template's heights ``q(x, y)`` are fitted by
-    least squares as ``z = f q - s (2x / L)^2 + c`` (fill ``f``, sag ``s``) where the top
-    slopes less than 45 deg (on the steep rims a small horizontal error is a large height
-    error, which biases ``f`` low), and the frame moves by ``c``. On 8 synthetic scenes the
-    median vertical error fell from 10.0 to 3.5 mm; an undeformed sack moves up 2-3 mm."""
-    T = T_bag_obs
-    f = 1.0
-    eps = 1e-4
-    for _ in range(2):
-        p = obs @ T[:3, :3].T + T[:3, 3]
-        x, y = p[:, 0], p[:, 1]
-        q = shape.top_height(x, y)
-        qx = (shape.top_height(x + eps, y) - shape.top_height(x - eps, y)) / (2 * eps)
-        qy = (shape.top_height(x, y + eps) - shape.top_height(x, y - eps)) / (2 * eps)
-        ok = (np.hypot(qx, qy) < 1.0) & (q > 0) & (np.abs(p[:, 2] - f * q) < 0.03)
-        if ok.sum() < 20 or np.ptp(q[ok]) < 0.2 * shape.height:
-            break  # too little of the sack's profile seen to tell its fill from its height
-        u = (2.0 * x[ok] / shape.length) ** 2  # sag: the ends drop (or rise) against the middle
-        A = np.stack([q[ok], -u, np.ones(int(ok.sum()))], axis=1)
-        (f_new, _, _), *_ = np.linalg.lstsq(A, p[ok, 2], rcond=None)
-        f = float(np.clip(f_new, *fill_range))
-        # sag and offset for the (clipped) fill
-        (_sag, c), *_ = np.linalg.lstsq(A[:, 1:], p[ok, 2] - f * q[ok], rcond=None)
-        lift = np.eye(4)
-        lift[2, 3] = -float(c)
-        T = lift @ T
-    return T, f
-
-
 def _full_resolution(
     raw: np.ndarray, processed: np.ndarray, labels: np.ndarray, voxel: float, plane=None
 ) -> list[np.ndarray]:
@@ -367,6 +345,43 @@ def _full_resolution(
     ok = np.isfinite(d)
     lab[ok] = labels[keep][j[ok]]
     return [raw[lab == i] for i in range(int(labels.max()) + 1)]
+
+
+class DepthIndex:
+    """The nearest depth the camera saw along each direction, on a grid of ray directions
+    (``x/z, y/z`` in the camera frame) ``cell`` wide: what a single-viewpoint cloud says
+    about free space, without the camera's intrinsics."""
+
+    def __init__(self, points: np.ndarray, cell: float) -> None:
+        z = points[:, 2]
+        front = z > 1e-6
+        p, z = points[front], z[front]
+        self.cell = cell
+        keys = self._keys(p[:, 0] / z, p[:, 1] / z)
+        order = np.argsort(keys, kind="stable")
+        keys, z = keys[order], z[order]
+        self.keys, start = np.unique(keys, return_index=True)
+        self.nearest = np.minimum.reduceat(z, start)
+
+    def _keys(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        iu = np.floor(u / self.cell).astype(np.int64)
+        iv = np.floor(v / self.cell).astype(np.int64)
+        return (iu << 32) + (iv & 0xFFFFFFFF)
+
+    def hidden_fraction(self, points: np.ndarray, margin: float) -> float:
+        """Of ``points`` ``(N, 3)`` (camera frame) along directions the camera saw, the
+        fraction that lie more than ``margin`` in front of everything it saw there: a surface
+        there would have hidden what the camera saw."""
+        z = points[:, 2]
+        front = z > 1e-6
+        if not front.any() or len(self.keys) == 0:
+            return 0.0
+        k = self._keys(points[front, 0] / z[front], points[front, 1] / z[front])
+        j = np.clip(np.searchsorted(self.keys, k), 0, len(self.keys) - 1)
+        seen = self.keys[j] == k
+        if not seen.any():
+            return 0.0
+        return float((self.nearest[j[seen]] > z[front][seen] + margin).mean())
 
 
 class _TemplateFitter:
@@ -433,6 +448,9 @@ def locate(
     pts = np.asarray(points, np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
     full = _full_resolution(pts, seg.points, seg.labels, voxel, seg.plane)
+    # free space: directions about a voxel wide at the scene's typical depth
+    sample = pts[:: max(1, len(pts) // 100000)]
+    depth_index = DepthIndex(sample, voxel / max(float(np.median(np.abs(sample[:, 2]))), 1e-3))
     fitter = _TemplateFitter(tmpl)
     glob = None
     if cfg.method in ("ransac", "fgr"):
@@ -508,11 +526,19 @@ def locate(
                 parts.append((i, obs[owner == j], T))
 
     for i, obs, T in parts:
-        T = fitter.fit(obs, T, (0.02,), FINAL_CRITERIA)
         fill, tree_f, tmpl_f = 1.0, tree, tmpl
-        if cfg.fit_fill and name in TEMPLATES:
-            T, fill = fit_fill(obs, T, get_template(name))
-            tmpl_f = tmpl * np.array([1.0, 1.0, fill])
+        sack = cfg.fit_shape and name in TEMPLATES
+        if not sack:
+            T = fitter.fit(obs, T, (0.02,), FINAL_CRITERIA)
+        else:  # the sack's own surface model replaces the final ICP (sack_fit's docstring)
+            shape = get_template(name)
+            sub = obs
+            if len(obs) > SACK_FIT_POINTS:
+                pick = np.random.default_rng(i).choice(len(obs), SACK_FIT_POINTS, replace=False)
+                sub = obs[pick]
+            sf = fit_sack(sub, T, shape)
+            T, fill = sf.T_bag_obs, sf.fill
+            tmpl_f = sf.deformation().apply(shape, tmpl)
             tree_f = cKDTree(tmpl_f)
         d, _ = tree_f.query(obs @ T[:3, :3].T + T[:3, 3])
         inl = d <= cfg.inlier_distance
@@ -531,6 +557,24 @@ def locate(
                 )
             )
             continue
+        T_camera_bag = inverse(T_bag_camera)
+        # the bag's upper part only: along its outline, a direction cell holds the bag's
+        # edge and what lies beyond it, and the edge itself is often lost at grazing angles
+        upper = tmpl_f[tmpl_f[:, 2] > 0.4 * tmpl_f[:, 2].max()]
+        hidden = depth_index.hidden_fraction(
+            upper @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3], FREE_SPACE_MARGIN
+        )
+        if hidden > cfg.max_free_space:
+            rejected.append(
+                Rejected(
+                    i,
+                    len(obs),
+                    conf,
+                    f"at the fitted pose {hidden:.0%} of the bag would lie in front of surfaces "
+                    "the camera saw through it (a fit slid off a partly seen bag)",
+                )
+            )
+            continue
         if conf < cfg.min_confidence:
             rejected.append(
                 Rejected(
@@ -543,8 +587,7 @@ def locate(
                 )
             )
             continue
-        T_camera_bag = inverse(T_bag_camera)
-        located.append((i, T_camera_bag, conf, rmse, len(obs), fill))
+        located.append((i, T_camera_bag, conf, rmse, len(obs), fill, coverage, hidden))
     # one bag found twice (two parts of a split instance that settled on the same sack):
     # keep the better-supported fit
     keep: list[tuple] = []
@@ -566,7 +609,7 @@ def locate(
     tool_x = np.array([np.cos(yaw), np.sin(yaw)])
     crown = np.array([0.0, 0.0, float(tmpl[:, 2].max())])
     bags = []
-    for i, T_cb, conf, rmse, npts, fill in located:
+    for i, T_cb, conf, rmse, npts, fill, coverage, hidden in located:
         T = T_fc @ T_cb
         # of the equivalent poses (symmetries of the template), the one whose x axis points
         # most along the tool's yaw, so the wrist turns least
@@ -574,7 +617,9 @@ def locate(
         T = max(cands, key=lambda c: float(c[:2, 0] @ tool_x))
         grasp = T[:3, :3] @ (crown * np.array([1.0, 1.0, fill])) + T[:3, 3]
         approach = -T[:3, 2]  # the tool moves down onto the top surface, along -z of the bag
-        bags.append(LocatedBag(i, T, grasp, approach, conf, rmse, npts, name, fill))
+        bags.append(
+            LocatedBag(i, T, grasp, approach, conf, rmse, npts, name, fill, coverage, hidden)
+        )
     # pick order: top layer first (highest grasp point, in 8 cm bands), then nearest the base
     if frame == "base":
         bags.sort(

@@ -139,6 +139,35 @@ def _place_bags(
     return placed
 
 
+def _deformed_normals(shape: SackShape, deform: Deformation, top: np.ndarray) -> np.ndarray:
+    """Unit normals ``(N, 3)`` of the deformed sack at the images of undeformed top points."""
+    eps = 1e-3
+
+    def lifted(dx: float, dy: float) -> np.ndarray:
+        x, y = top[:, 0] + dx, top[:, 1] + dy
+        return deform.apply(shape, np.stack([x, y, shape.top_height(x, y)], axis=1))
+
+    n = np.cross(lifted(eps, 0) - lifted(-eps, 0), lifted(0, eps) - lifted(0, -eps))
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+
+
+def _fill_see_through(depth: np.ndarray, label: np.ndarray, normal_cos: np.ndarray) -> None:
+    """Closes pixels that no surface sample of the bag in front fell into (about e^-6 of a
+    bag's pixels at 6 samples a pixel): a pixel whose four neighbours all show one bag, all
+    clearly nearer than it, takes their mean depth and that bag, in place."""
+    pad_l = np.pad(label, 1, constant_values=-2)
+    pad_d = np.pad(depth, 1, constant_values=np.inf)
+    nb_l = np.stack([pad_l[:-2, 1:-1], pad_l[2:, 1:-1], pad_l[1:-1, :-2], pad_l[1:-1, 2:]])
+    nb_d = np.stack([pad_d[:-2, 1:-1], pad_d[2:, 1:-1], pad_d[1:-1, :-2], pad_d[1:-1, 2:]])
+    same = (nb_l == nb_l[0]).all(axis=0) & (nb_l[0] >= 0) & (nb_l[0] != label)
+    with np.errstate(invalid="ignore"):
+        hole = same & (nb_d.max(axis=0) < depth - 0.01)
+    depth[hole] = nb_d[:, hole].mean(axis=0)
+    label[hole] = nb_l[0][hole]
+    pad_c = np.pad(normal_cos, 1, mode="edge")
+    normal_cos[hole] = pad_c[:-2, 1:-1][hole]
+
+
 def render_scene(
     seed: int, cfg: SceneConfig | None = None, camera: CameraModel | None = None
 ) -> Scene:
@@ -176,19 +205,9 @@ def render_scene(
         # oversample: about 6 surface points per pixel footprint at this distance
         pix = (height / K.fx) ** 2
         n = int(min(4e6, 6 * area / pix))
-        pts_b = deform.apply(shape, sample_sack_top(shape, n, rng))
-        # surface normals by finite differences of the undeformed profile (for dropouts)
-        eps = 1e-3
-        zx = (
-            shape.top_height(pts_b[:, 0] + eps, pts_b[:, 1])
-            - shape.top_height(pts_b[:, 0] - eps, pts_b[:, 1])
-        ) / (2 * eps)
-        zy = (
-            shape.top_height(pts_b[:, 0], pts_b[:, 1] + eps)
-            - shape.top_height(pts_b[:, 0], pts_b[:, 1] - eps)
-        ) / (2 * eps)
-        nrm_b = np.stack([-zx, -zy, np.ones_like(zx)], 1)
-        nrm_b /= np.linalg.norm(nrm_b, axis=1, keepdims=True)
+        top = sample_sack_top(shape, n, rng)
+        pts_b = deform.apply(shape, top)
+        nrm_b = _deformed_normals(shape, deform, top)  # for the dropouts and the depth
         T_cb = T_camera_world @ T_wb
         pc = pts_b @ T_cb[:3, :3].T + T_cb[:3, 3]
         nc = nrm_b @ T_cb[:3, :3].T
@@ -197,7 +216,18 @@ def render_scene(
         px = np.round(pc[ok, 0] / z[ok] * K.fx + K.cx).astype(int)
         py = np.round(pc[ok, 1] / z[ok] * K.fy + K.cy).astype(int)
         inside = (px >= 0) & (px < W) & (py >= 0) & (py < H)
+        # the pixels the bag would cover in a boundless image with nothing in front of it
+        footprint = len(np.unique(np.stack([px, py], axis=1), axis=0))
         px, py, zz = px[inside], py[inside], z[ok][inside]
+        # a pixel reports the depth where the ray through its centre meets the surface, not
+        # that of whichever surface sample fell into it (that would bias slopes toward the
+        # camera by a fraction of a pixel's depth span): the sample's tangent plane, met by
+        # the centre ray (samples at grazing angles, dropped below anyway, keep their depth)
+        ray = np.stack([(px - K.cx) / K.fx, (py - K.cy) / K.fy, np.ones(len(px))], axis=1)
+        n_in, p_in = nc[ok][inside], pc[ok][inside]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = (n_in * p_in).sum(1) / (n_in * ray).sum(1)
+        zz = np.where(np.abs(lam - zz) < 0.01, lam, zz)
         cosang = np.abs(
             (
                 nc[ok][inside]
@@ -211,28 +241,25 @@ def render_scene(
         d_flat[flat[nearer]] = zz[order][nearer]
         l_flat[flat[nearer]] = i
         c_flat[flat[nearer]] = cosang[order][nearer]
-        bags.append((i, name, T_wb, layer, int(np.unique(flat).size)))
+        bags.append((i, name, T_wb, layer, footprint))
+
+    _fill_see_through(depth, label, normal_cos)
 
     # Sensor effects.
     valid = np.isfinite(depth)
     grazing = normal_cos < np.cos(np.radians(camera.dropout_angle_deg))
     depth[grazing] = np.nan
     noisy = depth + rng.normal(0.0, 1.0, depth.shape) * camera.noise_at_1m * depth**2
-    # flying pixels: on depth edges, some pixels report a value between the two sides
+    # flying pixels: on depth edges, some pixels report a value between the two sides (a
+    # mix of this pixel's depth and its neighbour's across the edge, toward that neighbour)
     d = np.where(np.isfinite(depth), depth, np.nan)
     pad = np.pad(d, 1, mode="edge")
-    with np.errstate(invalid="ignore"):
-        jump = np.fmax.reduce(
-            [
-                np.abs(d - pad[:-2, 1:-1]),
-                np.abs(d - pad[2:, 1:-1]),
-                np.abs(d - pad[1:-1, :-2]),
-                np.abs(d - pad[1:-1, 2:]),
-            ]
-        )
-    jump = np.nan_to_num(jump, nan=0.0)  # a neighbour with no depth makes no flying pixel
+    diffs = np.stack([pad[:-2, 1:-1] - d, pad[2:, 1:-1] - d, pad[1:-1, :-2] - d, pad[1:-1, 2:] - d])
+    diffs = np.nan_to_num(diffs, nan=0.0)  # a neighbour with no depth makes no flying pixel
+    across = np.take_along_axis(diffs, np.abs(diffs).argmax(axis=0)[None], axis=0)[0]
+    jump = np.abs(across)
     edge = (jump > 0.03) & valid & ~grazing & (rng.random(depth.shape) < camera.flying_fraction)
-    noisy[edge] += rng.uniform(-1.0, 0.0, edge.sum()) * jump[edge]
+    noisy[edge] += rng.uniform(0.0, 1.0, edge.sum()) * across[edge]
     noisy = np.round(noisy / camera.quantisation) * camera.quantisation
     noisy[~np.isfinite(depth)] = np.nan
     T_base_world = make_transform(np.eye(3), -np.asarray(cfg.base_offset))
