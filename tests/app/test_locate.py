@@ -50,12 +50,14 @@ def test_locate_one_undeformed_bag_in_the_base_frame():
     assert res.frame == "base" and len(res.bags) == 1
     bag = res.bags[0]
     T_true = scene.T_base_world @ scene.bags[0].T_world_bag
-    assert np.linalg.norm(bag.T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.005
+    assert np.linalg.norm(bag.T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.003
     assert object_symmetric_err_r(bag.T_frame_bag[:3, :3], T_true[:3, :3], SACK_SYMMETRIES) < 0.5
-    assert bag.confidence > 0.9
+    assert bag.confidence > 0.9 and bag.coverage > 0.8 and bag.free_space < 0.05
+    assert bag.fill == pytest.approx(1.0, abs=0.05)
     assert bag.approach @ np.array([0.0, 0.0, -1.0]) > 0.95  # the tool comes down
     out = res.to_json("kuka")
     assert {"X", "A"} <= set(out["bags"][0]["pose"]["kuka"])
+    assert {"confidence", "coverage", "free_space", "fill"} <= set(out["bags"][0])
 
 
 def test_locate_rejects_a_wrong_template_and_an_empty_pallet():

@@ -427,6 +427,17 @@ class _TemplateFitter:
         return T
 
 
+_FITTERS: dict[str, _TemplateFitter] = {}
+
+
+def _fitter(name: str, template: np.ndarray) -> _TemplateFitter:
+    """The ICP fitter of one of our named templates, made once per process (its normals
+    take ~15 ms); a template file's is made afresh, since the file may change."""
+    if name not in _FITTERS:
+        _FITTERS[name] = _TemplateFitter(template)
+    return _FITTERS[name]
+
+
 def locate(
     points: np.ndarray,
     template: str,
@@ -451,7 +462,8 @@ def locate(
     # free space: directions about a voxel wide at the scene's typical depth
     sample = pts[:: max(1, len(pts) // 100000)]
     depth_index = DepthIndex(sample, voxel / max(float(np.median(np.abs(sample[:, 2]))), 1e-3))
-    fitter = _TemplateFitter(tmpl)
+    named = template in TEMPLATES  # one of ours (a file may share a template's name)
+    fitter = _fitter(template, tmpl) if named else _TemplateFitter(tmpl)
     glob = None
     if cfg.method in ("ransac", "fgr"):
         glob = get_method(cfg.method)
@@ -527,7 +539,7 @@ def locate(
 
     for i, obs, T in parts:
         fill, tree_f, tmpl_f = 1.0, tree, tmpl
-        sack = cfg.fit_shape and name in TEMPLATES
+        sack = cfg.fit_shape and named
         if not sack:
             T = fitter.fit(obs, T, (0.02,), FINAL_CRITERIA)
         else:  # the sack's own surface model replaces the final ICP (sack_fit's docstring)
