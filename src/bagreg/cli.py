@@ -377,7 +377,7 @@ def locate_cmd(
         typer.echo(
             f"  bag {b['id']}: position [{', '.join(f'{v:.4f}' for v in b['position'])}] m, "
             f"q_wxyz [{', '.join(f'{v:.4f}' for v in b['quaternion_wxyz'])}], confidence "
-            f"{b['confidence']:.2f}, grasp at "
+            f"{b['confidence']:.2f}, fill {b['fill']:.2f}, grasp at "
             f"[{', '.join(f'{v:.4f}' for v in b['grasp']['point'])}]"
         )
     for r in res.rejected:

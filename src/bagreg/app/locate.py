@@ -69,6 +69,10 @@ class LocateConfig:
     #: camera saw behind it (the template placed over visible pallet or other bags: a
     #: fit slid off a partly seen bag)
     max_free_space: float = 0.12
+    #: ... and bags whose fitted top lies mostly where the camera saw nothing (beyond the
+    #: image border): a fragment at the border fits many poses. Recall counts only bags at
+    #: least half in view, so this costs it nothing by definition
+    min_in_view: float = 0.5
     #: the tool's current yaw in the base frame, degrees: of a sack's two equivalent poses,
     #: the one whose x axis is closest to it is reported
     tool_yaw_deg: float = 0.0
@@ -368,20 +372,22 @@ class DepthIndex:
         iv = np.floor(v / self.cell).astype(np.int64)
         return (iu << 32) + (iv & 0xFFFFFFFF)
 
-    def hidden_fraction(self, points: np.ndarray, margin: float) -> float:
-        """Of ``points`` ``(N, 3)`` (camera frame) along directions the camera saw, the
-        fraction that lie more than ``margin`` in front of everything it saw there: a surface
-        there would have hidden what the camera saw."""
+    def hidden_fraction(self, points: np.ndarray, margin: float) -> tuple[float, float]:
+        """``(hidden, seen)`` for ``points`` ``(N, 3)`` (camera frame): ``seen`` is the
+        fraction along directions the camera saw, ``hidden`` the fraction of those that lie
+        more than ``margin`` in front of everything it saw there (a surface there would have
+        hidden what the camera saw)."""
         z = points[:, 2]
         front = z > 1e-6
         if not front.any() or len(self.keys) == 0:
-            return 0.0
+            return 0.0, 0.0
         k = self._keys(points[front, 0] / z[front], points[front, 1] / z[front])
         j = np.clip(np.searchsorted(self.keys, k), 0, len(self.keys) - 1)
         seen = self.keys[j] == k
         if not seen.any():
-            return 0.0
-        return float((self.nearest[j[seen]] > z[front][seen] + margin).mean())
+            return 0.0, 0.0
+        hidden = float((self.nearest[j[seen]] > z[front][seen] + margin).mean())
+        return hidden, float(seen.sum() / len(points))
 
 
 class _TemplateFitter:
@@ -573,9 +579,20 @@ def locate(
         # the bag's upper part only: along its outline, a direction cell holds the bag's
         # edge and what lies beyond it, and the edge itself is often lost at grazing angles
         upper = tmpl_f[tmpl_f[:, 2] > 0.4 * tmpl_f[:, 2].max()]
-        hidden = depth_index.hidden_fraction(
+        hidden, seen = depth_index.hidden_fraction(
             upper @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3], FREE_SPACE_MARGIN
         )
+        if seen < cfg.min_in_view:
+            rejected.append(
+                Rejected(
+                    i,
+                    len(obs),
+                    conf,
+                    f"at the fitted pose only {seen:.0%} of the bag lies in the camera's view "
+                    "(a pose the camera mostly did not see)",
+                )
+            )
+            continue
         if hidden > cfg.max_free_space:
             rejected.append(
                 Rejected(
