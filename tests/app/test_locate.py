@@ -218,7 +218,7 @@ def test_depth_index_tells_free_space_from_what_lies_behind():
     g = np.linspace(-0.2, 0.2, 81)
     u, v = np.meshgrid(g, g)
     wall = np.stack([u.ravel() * 2.0, v.ravel() * 2.0, np.full(u.size, 2.0)], axis=1)
-    index = DepthIndex(wall, 0.01)
+    index = DepthIndex(wall, 0.013)  # cells of several points, none on a cell boundary
     rays = wall[::7] / 2.0
     assert index.hidden_fraction(rays * 1.5, 0.03) == (1.0, 1.0)
     assert index.hidden_fraction(rays * 1.99, 0.03) == (0.0, 1.0)  # within the margin
