@@ -220,13 +220,13 @@ def test_depth_index_tells_free_space_from_what_lies_behind():
     wall = np.stack([u.ravel() * 2.0, v.ravel() * 2.0, np.full(u.size, 2.0)], axis=1)
     index = DepthIndex(wall, 0.013)  # cells of several points, none on a cell boundary
     rays = wall[::7] / 2.0
-    assert index.hidden_fraction(rays * 1.5, 0.03) == (1.0, 1.0)
-    assert index.hidden_fraction(rays * 1.99, 0.03) == (0.0, 1.0)  # within the margin
-    assert index.hidden_fraction(rays * 2.5, 0.03) == (0.0, 1.0)
+    assert index.free_space(rays * 1.5, 0.03) == (1.0, 1.0)
+    assert index.free_space(rays * 1.99, 0.03) == (0.0, 1.0)  # within the margin
+    assert index.free_space(rays * 2.5, 0.03) == (0.0, 1.0)
     aside = np.array([[1.0, 1.0, 1.0]])  # a direction the camera did not see
-    assert index.hidden_fraction(aside, 0.03) == (0.0, 0.0)
+    assert index.free_space(aside, 0.03) == (0.0, 0.0)
     half = np.concatenate([rays[:10] * 1.5, np.tile(aside, (10, 1))])
-    assert index.hidden_fraction(half, 0.03) == (1.0, 0.5)
+    assert index.free_space(half, 0.03) == (1.0, 0.5)
 
 
 def test_rendered_depth_is_unbiased_on_slopes():

@@ -368,11 +368,9 @@ class DepthIndex:
         self.nearest = np.minimum.reduceat(z, start)
 
     def _keys(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        iu = np.floor(u / self.cell).astype(np.int64)
-        iv = np.floor(v / self.cell).astype(np.int64)
-        return (iu << 32) + (iv & 0xFFFFFFFF)
+        return _cell_keys(np.floor(np.stack([u, v], axis=1) / self.cell).astype(np.int64))
 
-    def hidden_fraction(self, points: np.ndarray, margin: float) -> tuple[float, float]:
+    def free_space(self, points: np.ndarray, margin: float) -> tuple[float, float]:
         """``(hidden, seen)`` for ``points`` ``(N, 3)`` (camera frame): ``seen`` is the
         fraction along directions the camera saw, ``hidden`` the fraction of those that lie
         more than ``margin`` in front of everything it saw there (a surface there would have
@@ -579,7 +577,7 @@ def locate(
         # the bag's upper part only: along its outline, a direction cell holds the bag's
         # edge and what lies beyond it, and the edge itself is often lost at grazing angles
         upper = tmpl_f[tmpl_f[:, 2] > 0.4 * tmpl_f[:, 2].max()]
-        hidden, seen = depth_index.hidden_fraction(
+        hidden, seen = depth_index.free_space(
             upper @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3], FREE_SPACE_MARGIN
         )
         if seen < cfg.min_in_view:
