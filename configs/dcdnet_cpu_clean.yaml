@@ -18,9 +18,9 @@ optim:
   lr_step_epochs: 4
   lr_gamma: 0.3
 # epochs 1-4 (sessions 1-2) trained with 2 iterations and 2 threads; from epoch 5 (session 3)
-# with 3, so that later iterations learn the small residual corrections, and 1 thread (two
-# trainings share the two cores)
-train_iterations: 3
+# with 3, from epoch 4.77 (session 5) with 4, so that later iterations learn the small
+# residual corrections; 1 thread (the other core runs benchmarks)
+train_iterations: 4
 eval_iterations: 6
 threads: 1
 checkpoint_minutes: 5

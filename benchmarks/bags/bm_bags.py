@@ -29,9 +29,18 @@ import numpy as np
 
 VISIBLE = 0.5  # a bag counts as visible when at least this fraction of it is in view
 MATCH_M = 0.05
+CSV_HEADER = (
+    "seed,truth_id,layer,visible,matched,position_mm,rotation_deg,vertical_mm,confidence,coverage,"
+    "free_space"
+)
 
 
-def run(method: str, scenes: int, split: bool = True) -> dict:
+def _visible(bag) -> float:
+    """The fraction of a true bag that the camera sees."""
+    return bag.visible_points / bag.footprint_pixels if bag.footprint_pixels else 0.0
+
+
+def run(method: str, scenes: int, split: bool = True, first_seed: int = 0) -> dict:
     from bagreg.app.demo import measure
     from bagreg.app.locate import LocateConfig, locate
     from bagreg.data.scenes import render_scene
@@ -46,7 +55,8 @@ def run(method: str, scenes: int, split: bool = True) -> dict:
         {"preprocess": [], "register": [], "total": []},
     )
     visible = found_visible = located = matched = rejected = 0
-    for seed in range(scenes):
+    per_bag = []  # every located bag against its nearest true bag (CSV_HEADER)
+    for seed in range(first_seed, first_seed + scenes):
         scene = render_scene(seed)
         cloud = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
         cloud = cloud[np.isfinite(cloud).all(axis=1)]
@@ -64,7 +74,22 @@ def run(method: str, scenes: int, split: bool = True) -> dict:
         located += len(res.bags)
         rejected += len(res.rejected)
         hit = set()
-        for e in errs:
+        for bag, e in zip(res.bags, errs, strict=True):
+            per_bag.append(
+                (
+                    seed,
+                    e.truth_id,
+                    scene.bags[e.truth_id].layer,
+                    _visible(scene.bags[e.truth_id]),
+                    int(e.position_mm <= MATCH_M * 1000),
+                    e.position_mm,
+                    e.rotation_deg,
+                    e.vertical_mm,
+                    bag.confidence,
+                    bag.coverage,
+                    bag.free_space,
+                )
+            )
             if e.position_mm <= MATCH_M * 1000:
                 matched += 1
                 hit.add(e.truth_id)
@@ -75,7 +100,7 @@ def run(method: str, scenes: int, split: bool = True) -> dict:
             if e.position_mm > 20 or e.rotation_deg > 10:
                 wrong += 1
         for b in scene.bags:
-            if b.footprint_pixels and b.visible_points / b.footprint_pixels >= VISIBLE:
+            if _visible(b) >= VISIBLE:
                 visible += 1
                 found_visible += b.id in hit
     p, r = np.array(pos), np.array(rot)
@@ -83,6 +108,7 @@ def run(method: str, scenes: int, split: bool = True) -> dict:
         "method": method,
         "split": split,
         "scenes": scenes,
+        "first_seed": first_seed,
         "visible_bags": visible,
         "recall_visible": found_visible / max(visible, 1),
         "precision": matched / max(located, 1),
@@ -99,6 +125,7 @@ def run(method: str, scenes: int, split: bool = True) -> dict:
         "vertical_abs_mm_median": float(np.median(np.abs(ver))) if ver else None,
         "rejection_rate": rejected / max(rejected + located, 1),
         "time_ms_median": {k: statistics.median(v) for k, v in times.items()},
+        "per_bag": per_bag,
     }
 
 
@@ -113,6 +140,13 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=200)
     ap.add_argument("--methods", default="icp,ransac,fgr")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    ap.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="scenes are seeds first-seed .. first-seed + scenes - 1 (the checks' thresholds "
+        "were chosen on seeds 0-199; 1000 and up are held out)",
+    )
     ap.add_argument(
         "--compare-split",
         action="store_true",
@@ -139,12 +173,15 @@ def main() -> None:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(args.jobs, initializer=_one_thread) as pool:
-            futures = [pool.submit(run, m, args.scenes, split) for m, split in runs]
+            futures = [
+                pool.submit(run, m, args.scenes, split, args.first_seed) for m, split in runs
+            ]
             rows = [{**f.result(), **stamp} for f in futures]
         write_report(args.out, args.scenes, args.jobs, rows)
     else:  # each method's row is written as soon as it is done
         for m, split in runs:
-            write_report(args.out, args.scenes, 1, [{**run(m, args.scenes, split), **stamp}])
+            row = run(m, args.scenes, split, args.first_seed)
+            write_report(args.out, args.scenes, 1, [{**row, **stamp}])
 
 
 def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
@@ -153,13 +190,21 @@ def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
     revision it ran)."""
     from bagreg.train.checkpoint import git_revision
 
-    for r in rows:
-        print(json.dumps(r), flush=True)
     out.mkdir(parents=True, exist_ok=True)
+    for r in rows:  # each matched bag of a row, for comparing runs bag by bag
+        per_bag = r.pop("per_bag", [])
+        name = f"bags_{r['method']}{'' if r['split'] else '_nosplit'}.csv"
+        csv = [CSV_HEADER]
+        csv += [
+            ",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row) for row in per_bag
+        ]
+        (out / name).write_text("\n".join(csv) + "\n")
+        print(json.dumps(r), flush=True)
+    first_seed = rows[0].get("first_seed", 0)
     old_file = out / "bm_bags.json"
     if old_file.exists():
         old = json.loads(old_file.read_text())
-        if old["meta"]["scenes"] == scenes:
+        if old["meta"]["scenes"] == scenes and old["meta"].get("first_seed", 0) == first_seed:
             done = {(r["method"], r["split"]) for r in rows}
             rows = [r for r in old["rows"] if (r["method"], r["split"]) not in done] + rows
     from bagreg.app.locate import BAG_WEIGHTS
@@ -167,6 +212,7 @@ def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
     meta = {
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         "scenes": scenes,
+        "first_seed": first_seed,
         "visible_threshold": VISIBLE,
         "match_distance_m": MATCH_M,
         "git": git_revision(),
@@ -177,7 +223,8 @@ def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
     }
     (out / "bm_bags.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2) + "\n")
     lines = [
-        f"# Bag positioning on {scenes} synthetic scenes",
+        f"# Bag positioning on {scenes} synthetic scenes "
+        f"(seeds {first_seed}-{first_seed + scenes - 1})",
         "",
         f"Written {meta['date']} (git {meta['git']}); each row's run: "
         + "; ".join(f"{r['method']} {r.get('date', '?')} git {r.get('git', '?')}" for r in rows)

@@ -162,6 +162,28 @@ def test_locate_finds_touching_sacks_that_form_one_cluster():
     assert len(visible) == 6 and len(whole.bags) < len(res.bags) == 6
     assert {e.truth_id for e in errs} == visible
     assert all(e.position_mm < 20 and e.rotation_deg < 10 for e in errs)
+    # the bags are fitted on two threads: one gives the same bags, in the same order
+    serial = locate(_cloud(scene), template, scene.T_base_camera, LocateConfig(workers=1))
+    assert len(serial.bags) == len(res.bags)
+    for a, b in zip(serial.bags, res.bags, strict=True):
+        np.testing.assert_allclose(a.T_frame_bag, b.T_frame_bag, atol=1e-9)
+
+
+def test_instance_points_from_voxels_match_the_nearest_neighbour_lookup():
+    """``locate`` labels the raw points by the voxel they went into; without that map
+    (Open3D's voxel grid) it asks for the nearest processed point: the same points, but
+    for a few along the instance's outline."""
+    from bagreg.app.locate import BAG_CELL, _full_resolution
+    from bagreg.preprocess import preprocess
+
+    cloud = _cloud(render_scene(3))[::3]
+    seg = preprocess(cloud, BAG_CELL)
+    by_voxel = _full_resolution(cloud, seg, 0.01)
+    by_nearest = _full_resolution(cloud, seg._replace(source=None), 0.01)
+    assert len(by_voxel) == len(by_nearest) == len(seg.instances) >= 3
+    for a, b in zip(by_voxel, by_nearest, strict=True):
+        shared = len({tuple(p) for p in a} & {tuple(p) for p in b})
+        assert shared >= 0.95 * max(len(a), len(b))
 
 
 @pytest.mark.parametrize(
@@ -195,6 +217,43 @@ def test_sack_fit_recovers_pose_and_shape_of_a_deformed_half_seen_sack(fill, sag
     assert fit.fill == pytest.approx(fill, abs=0.03)
     assert fit.sag == pytest.approx(sag, abs=0.004)
     assert fit.twist == pytest.approx(twist, abs=0.01)
+
+
+def test_sack_fit_holds_a_bottom_layer_sack_on_its_support_plane():
+    """An under-filled, wrinkled, dented sack seen from an oblique camera: the plane it rests
+    on pins its seam plane, which the top alone leaves to trade against the fill (without the
+    plane the fit put it ~2 mm low here, 5-10 mm on scenes where less of the slopes shows)."""
+    from bagreg.app.sack_fit import fit_sack
+    from bagreg.geometry import euler_to_matrix, inverse, make_transform
+
+    shape = get_template("cement_25kg")
+    deform = Deformation(
+        fill=0.86,
+        sag=0.007,
+        twist=0.03,
+        dents=np.array([[0.15, 0.05, 0.07, 0.013], [-0.2, -0.1, 0.06, 0.015]]),
+        wrinkle_amplitude=0.0027,
+        wrinkle_wavelength=0.1,
+        wrinkle_phase=1.0,
+    )
+    T_cam_bag = make_transform(
+        euler_to_matrix(np.array([30.0, 10.0, -5.0]), "ZYX"), np.array([0.1, -0.2, 1.8])
+    )
+    n = T_cam_bag[:3, 2]  # the support plane, camera frame: through the bag origin
+    plane = (n, float(-n @ T_cam_bag[:3, 3]))
+    off = make_transform(
+        euler_to_matrix(np.array([1.0, -0.5, 0.5]), "ZYX"), np.array([0.005, -0.004, 0.005])
+    )
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        top = deform.apply(shape, sample_sack_top(shape, 3000, rng))
+        top += rng.normal(0, 0.002, top.shape)
+        obs = top @ T_cam_bag[:3, :3].T + T_cam_bag[:3, 3]
+        fit = fit_sack(obs, off @ inverse(T_cam_bag), shape, support=plane)
+        err = fit.T_bag_obs @ T_cam_bag  # identity for a perfect fit
+        assert abs(err[2, 3]) < 0.0006
+        assert np.abs(err[:2, 3]).max() < 0.002
+        assert fit.fill == pytest.approx(0.86, abs=0.025)
 
 
 def test_sack_fit_keeps_the_rigid_fit_when_only_the_flat_crown_is_seen(rng):

@@ -49,6 +49,28 @@ def test_synthetic_scene_instances_in_height_order(rng):
     assert set(s.timings_ms) >= {"plane", "outliers", "cluster", "sample", "total"}
 
 
+def test_each_input_point_knows_the_point_it_became(rng):
+    """``source``: through the non-finite points dropped, the crop box and the voxel grid,
+    each input point maps to the processed point of its voxel (-1 where dropped)."""
+    from bagreg.preprocess import VoxelConfig
+
+    pts, _ = _scene(rng)
+    pts[::97] = np.nan
+    cfg = PreprocessConfig(
+        voxel=VoxelConfig(size=0.01, min_points=1000, backend="numpy"),
+        crop=CropConfig((-0.7, -0.7, 0.0), (0.7, 0.7, 2.0)),
+    )
+    s = preprocess(pts, cfg)
+    assert s.source.shape == (len(pts),)
+    dropped = ~np.isfinite(pts).all(axis=1) | (np.abs(pts[:, 0]) > 0.7)
+    np.testing.assert_array_equal(s.source < 0, dropped)
+    kept = ~dropped
+    # a voxel's point is the mean of its input points: within the cell's diagonal of each
+    assert np.linalg.norm(s.points[s.source[kept]] - pts[kept], axis=1).max() < 0.01 * np.sqrt(3)
+    assert np.bincount(s.source[kept]).min() >= 1  # every processed point came from some
+    assert preprocess(pts, PreprocessConfig(voxel=VoxelConfig(backend="open3d"))).source is None
+
+
 def test_bad_scenes(rng):
     pts, _ = _scene(rng)
     with pytest.raises(BagregError, match="millimetres"):

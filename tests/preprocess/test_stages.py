@@ -27,6 +27,12 @@ def test_voxel_downsample_matches_dictionary_reference(rng):
     np.testing.assert_allclose(out, ref, atol=1e-12)
     with pytest.raises(BagregError):
         voxel_downsample(pts, 0.02, backend="gpu")
+    again, into = voxel_downsample(pts, 0.02, return_inverse=True)
+    np.testing.assert_array_equal(again, out)
+    ref_index = {k: i for i, k in enumerate(sorted(groups))}
+    np.testing.assert_array_equal(into, [ref_index[k] for k in map(tuple, keys)])
+    with pytest.raises(BagregError, match="numpy"):
+        voxel_downsample(pts, 0.02, backend="open3d", return_inverse=True)
 
 
 def test_voxel_backends_agree_where_the_grid_origin_does_not_matter(rng):

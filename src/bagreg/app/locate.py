@@ -28,12 +28,13 @@ from bagreg.methods import get_method
 from bagreg.methods.learned import WEIGHTS_DIR
 from bagreg.preprocess import PreprocessConfig, preprocess
 from bagreg.preprocess.config import ClusterConfig, OutlierConfig, SamplingConfig, VoxelConfig
+from bagreg.preprocess.pipeline import SceneSegmentation
 
 #: a cell over a pallet: 1 cm voxels, 10-neighbour statistical filter, 3 cm linking distance;
 #: no farthest point sampling (the fits use the full-resolution points of each instance, and
 #: a network method samples its own input)
 BAG_CELL = PreprocessConfig(
-    voxel=VoxelConfig(size=0.01, min_points=60000),
+    voxel=VoxelConfig(size=0.01, min_points=60000, backend="numpy"),  # it tells each point's voxel
     outliers=OutlierConfig(k=10),
     cluster=ClusterConfig(eps=0.03, min_size=150),
     sampling=SamplingConfig(num_points=0),
@@ -45,9 +46,14 @@ FINAL_CRITERIA = (1e-5, 1e-5, 20)
 #: DCDNet-Att trained on template-vs-observed sack pairs (configs/dcdnet_cpu_bags.yaml)
 BAG_WEIGHTS = WEIGHTS_DIR / "dcdnet_cpu_bags.pt"
 #: points of an instance used for its final fit, and for the coarse fits of its hypotheses
-FIT_POINTS, COARSE_POINTS = 8000, 1500
+FIT_POINTS, COARSE_POINTS = 8000, 1000
 #: points of a sack for the fit of its shape and pose (on 30 scenes 3000 were as good as 8000)
-SACK_FIT_POINTS = 3000
+SACK_FIT_POINTS = 2000
+#: a coarse fit with this inlier fraction ends the search of hypotheses (a sack's footprint
+#: is at least 1.4 times longer than wide: turned 90 degrees it explains ~60% of it)
+CLEAR_FIT = 0.9
+#: raw points of a frame looked at (a regular subsample), for the instances and free space
+RAW_POINTS = 100_000
 #: a fitted bag's surface more than this in front of what the camera saw is in free space
 FREE_SPACE_MARGIN = 0.03
 
@@ -63,8 +69,10 @@ class LocateConfig:
     #: bags whose inlier fraction is below this are rejected, not reported
     min_confidence: float = 0.7
     #: ... and bags that cover less than this fraction of the template (a fragment, or a
-    #: bag mostly hidden under others): too little evidence for a pose to act on
-    min_coverage: float = 0.25
+    #: bag mostly hidden under others): too little evidence for a pose to act on. On scenes
+    #: 0-199 a sack 73% hidden under a second-layer one was fitted 11 cm off with 27%
+    #: coverage; the lowest coverage of a correct fit was 34%
+    min_coverage: float = 0.3
     #: ... and bags whose fitted surface would hide more than this fraction of what the
     #: camera saw behind it (the template placed over visible pallet or other bags: a
     #: fit slid off a partly seen bag)
@@ -79,6 +87,10 @@ class LocateConfig:
     #: fit each sack's fill, sag and twist with its pose (``sack_fit.fit_sack``): a rigid
     #: template fit on a deformed sack is pulled off its frame by several millimetres
     fit_shape: bool = True
+    #: a sack of the bottom layer (its seam plane within 0.3 template heights of the support
+    #: plane after the coarse fit) rests on the support plane: its fit holds the seam plane
+    #: there (``fit_sack``'s ``support``)
+    rest_on_support: bool = True
     #: points sampled on a named template
     template_points: int = 4096
     #: split instances that hold several touching bags (side by side, or one on others)
@@ -86,6 +98,8 @@ class LocateConfig:
     #: an instance whose footprint on the support plane is this many times the template's
     #: (or more) is taken for touching bags and split into round(ratio) parts
     split_ratio: float = 1.5
+    #: threads that fit instances and bags side by side (the target machine has two cores)
+    workers: int = 2
 
 
 class LocatedBag(NamedTuple):
@@ -154,14 +168,18 @@ class LocateResult(NamedTuple):
         }
 
 
+_TEMPLATE_CLOUDS: dict[str, np.ndarray] = {}
+
+
 def resolve_template(template: str) -> tuple[str, np.ndarray, np.ndarray]:
     """(name, points ``(M, 3)`` in the template frame, symmetry rotations) of a template name or
     file (a point cloud or mesh in metres, whose frame is used as it is)."""
     from pathlib import Path
 
     if template in TEMPLATES:
-        get_template(template)
-        return template, template_cloud(template), SACK_SYMMETRIES
+        if template not in _TEMPLATE_CLOUDS:  # sampled once per process (~10 ms)
+            _TEMPLATE_CLOUDS[template] = template_cloud(template)
+        return template, _TEMPLATE_CLOUDS[template].copy(), SACK_SYMMETRIES
     path = Path(template)
     if not path.exists():
         raise BagregError(
@@ -221,7 +239,7 @@ def footprint_area(xy: np.ndarray, cell: float = 0.02) -> float:
     """Area (m^2) of the ``cell``-sized squares that 2-D points ``(N, 2)`` occupy."""
     if len(xy) == 0:
         return 0.0
-    return len(np.unique(np.floor(xy / cell).astype(np.int64), axis=0)) * cell * cell
+    return len(np.unique(_cell_keys(np.floor(xy / cell).astype(np.int64)))) * cell * cell
 
 
 def kmeans(xy: np.ndarray, k: int, seed: int, rounds: int = 25) -> np.ndarray:
@@ -314,9 +332,9 @@ def _split_footprint(
     supported by the surface: touching filled sacks meet in a valley (their seams sag), so
     the points along the boundary between two parts must lie clearly lower than the parts'
     crowns. k-means runs on the occupied cells, so dense sides do not pull the boundary."""
-    cells, inverse_ = np.unique(np.floor(xy / cell).astype(np.int64), axis=0, return_inverse=True)
-    inverse_ = inverse_.reshape(-1)
-    centres = (cells + 0.5) * cell
+    cells = np.floor(xy / cell).astype(np.int64)
+    _, first, inverse_ = np.unique(_cell_keys(cells), return_index=True, return_inverse=True)
+    centres = (cells[first] + 0.5) * cell
     cl = kmeans(centres, k, seed)
     labels = cl[inverse_]
     # distance of each point to its own and to the nearest other part centre
@@ -332,23 +350,32 @@ def _split_footprint(
     return labels
 
 
-def _full_resolution(
-    raw: np.ndarray, processed: np.ndarray, labels: np.ndarray, voxel: float, plane=None
-) -> list[np.ndarray]:
-    """The raw points of each instance: those whose nearest processed point is in it (only
-    points above the support plane are looked up, when it is given)."""
-    from scipy.spatial import cKDTree
-
-    keep = labels >= 0
-    if not keep.any():
+def _full_resolution(raw: np.ndarray, seg: SceneSegmentation, voxel: float) -> list[np.ndarray]:
+    """The raw points ``raw`` (those ``seg`` was made from) of each instance: those whose
+    voxel is in it, or where ``seg`` does not tell the voxels, whose nearest processed point
+    is. Only points above the support plane count."""
+    labels = seg.labels
+    n = len(seg.instances)
+    if n == 0:
         return []
-    if plane is not None:
-        raw = raw[plane.signed_distance(raw) > 0.5 * voxel]
-    d, j = cKDTree(processed[keep]).query(raw, distance_upper_bound=max(voxel, 0.005), workers=-1)
-    lab = np.full(len(raw), -1)
-    ok = np.isfinite(d)
-    lab[ok] = labels[keep][j[ok]]
-    return [raw[lab == i] for i in range(int(labels.max()) + 1)]
+    above = seg.plane.signed_distance(raw) > 0.5 * voxel
+    if seg.source is not None:
+        lab = np.where(seg.source >= 0, labels[np.maximum(seg.source, 0)], -1)
+        lab[~above] = -1
+    else:
+        from scipy.spatial import cKDTree
+
+        keep = labels >= 0
+        raw = raw[above]
+        d, j = cKDTree(seg.points[keep]).query(
+            raw, distance_upper_bound=max(voxel, 0.005), workers=-1
+        )
+        lab = np.full(len(raw), -1)
+        ok = np.isfinite(d)
+        lab[ok] = labels[keep][j[ok]]
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(n + 1))
+    return [raw[order[bounds[i] : bounds[i + 1]]] for i in range(n)]
 
 
 class DepthIndex:
@@ -453,18 +480,29 @@ def locate(
     cfg = cfg or LocateConfig()
     t0 = time.perf_counter()
     name, tmpl, symmetries = resolve_template(template)
-    seg = preprocess(points, preprocess_cfg or BAG_CELL)
+    pts = np.asarray(points, np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise BagregError(f"expected an (N, 3) cloud, got shape {pts.shape}")
+    # at most ~RAW_POINTS of the raw points are looked at, a regular subsample: in a 640x480
+    # frame with four sacks that leaves each sack ~7000, more than its final fit uses, and
+    # still ~5 per 1 cm voxel
+    stride = max(1, len(pts) // RAW_POINTS)
+    sample = pts[::stride]
+    sample = sample[np.isfinite(sample).all(axis=1)]
+    if stride > 1 and len(sample) < len(pts[::stride]):
+        bad = len(pts[::stride]) - len(sample)
+        warnings = [f"about {bad * stride} non-finite points were dropped"]
+    else:
+        warnings = []
+    seg = preprocess(sample, preprocess_cfg or BAG_CELL)
     timing = {f"preprocess_{k}": v for k, v in seg.timings_ms.items()}
-    warnings = list(seg.warnings)
+    warnings += seg.warnings
     if seg.plane is None:
         raise BagregError("locate needs the support plane (pallet/conveyor); it is disabled")
     t1 = time.perf_counter()
     voxel = (preprocess_cfg or BAG_CELL).voxel.size
-    pts = np.asarray(points, np.float64)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    full = _full_resolution(pts, seg.points, seg.labels, voxel, seg.plane)
+    full = _full_resolution(sample, seg, voxel)
     # free space: directions about a voxel wide at the scene's typical depth
-    sample = pts[:: max(1, len(pts) // 100000)]
     depth_index = DepthIndex(sample, voxel / max(float(np.median(np.abs(sample[:, 2]))), 1e-3))
     named = template in TEMPLATES  # one of ours (a file may share a template's name)
     fitter = _fitter(template, tmpl) if named else _TemplateFitter(tmpl)
@@ -488,6 +526,7 @@ def locate(
     tmpl_area = footprint_area(tmpl[:, :2])
     tmpl_height = float(np.ptp(tmpl[:, 2]))
     located, rejected = [], []
+    t_inst = time.perf_counter()
 
     def coarse_fit(obs: np.ndarray, prior_pts: np.ndarray, seed: int) -> np.ndarray:
         """The best of the hypotheses for one bag, fitted on a subsample."""
@@ -501,15 +540,20 @@ def locate(
             if len(obs) <= COARSE_POINTS
             else obs[rng.choice(len(obs), COARSE_POINTS, replace=False)]
         )
-        coarse = [fitter.fit(sub, init, (0.15, 0.05), COARSE_CRITERIA) for init in inits]
-        scores = [
-            float((tree.query(sub @ T[:3, :3].T + T[:3, 3])[0] <= cfg.inlier_distance).mean())
-            for T in coarse
-        ]
+        coarse, scores = [], []
+        for init in inits:  # the major axis first: when it explains the bag, it is the one
+            T = fitter.fit(sub, init, (0.15, 0.05), COARSE_CRITERIA)
+            d = tree.query(sub @ T[:3, :3].T + T[:3, 3])[0]
+            coarse.append(T)
+            scores.append(float((d <= cfg.inlier_distance).mean()))
+            if scores[-1] >= CLEAR_FIT:
+                break
         return coarse[int(np.argmax(scores))]
 
-    parts = []  # (instance, observed points, T_bag_camera)
-    for i, inst in enumerate(seg.instances):
+    def instance_bags(i: int) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray, int]]]:
+        """The observed points of instance ``i``, and a coarse-fit job per bag it seems to
+        hold: (that bag's observed points, its instance points for the initial pose, seed)."""
+        inst = seg.instances[i]
         obs = full[i] if i < len(full) and len(full[i]) >= len(inst.points) else inst.points
         if len(obs) > FIT_POINTS:  # ICP cost grows with the points; 8000 on a sack is plenty
             obs = obs[np.random.default_rng(i).choice(len(obs), FIT_POINTS, replace=False)]
@@ -525,23 +569,25 @@ def locate(
                 i,
             )
         if len(masks) == 1:
-            parts.append((i, obs, coarse_fit(obs, inst.points, i)))
-            continue
-        # touching bags: each part gets its own fit, then every point goes to the bag whose
-        # fitted template explains it best, and the fits are redone on those points
-        _, near = cKDTree(inst.points).query(obs)
-        fits = []
-        for j, m in enumerate(masks):
-            part_obs = obs[m[near]]
-            if len(part_obs) >= 3:
-                fits.append(coarse_fit(part_obs, inst.points[m], 100 * i + j))
+            return obs, [(obs, inst.points, i)]
+        _, near = cKDTree(inst.points).query(obs)  # the masks are over the instance's points
+        jobs = [(obs[m[near]], inst.points[m], 100 * i + j) for j, m in enumerate(masks)]
+        return obs, [job for job in jobs if len(job[0]) >= 3]
+
+    def instance_parts(
+        i: int, obs: np.ndarray, fits: list[np.ndarray]
+    ) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """``(instance, observed points, T_bag_camera)`` of each bag of instance ``i``, from
+        their coarse fits: of touching bags, every point goes to the bag whose fitted
+        template explains it best (their final fits are made on those points)."""
+        if len(fits) == 1:
+            return [(i, obs, fits[0])]
         dist = np.stack([tree.query(obs @ T[:3, :3].T + T[:3, 3])[0] for T in fits])
         owner = dist.argmin(axis=0)
-        for j, T in enumerate(fits):
-            if (owner == j).sum() >= 3:
-                parts.append((i, obs[owner == j], T))
+        return [(i, obs[owner == j], T) for j, T in enumerate(fits) if (owner == j).sum() >= 3]
 
-    for i, obs, T in parts:
+    def final_fit(i: int, obs: np.ndarray, T: np.ndarray) -> tuple | Rejected:
+        """The final fit of one bag and its checks: the ``located`` entry, or why not."""
         fill, tree_f, tmpl_f = 1.0, tree, tmpl
         sack = cfg.fit_shape and named
         if not sack:
@@ -552,7 +598,11 @@ def locate(
             if len(obs) > SACK_FIT_POINTS:
                 pick = np.random.default_rng(i).choice(len(obs), SACK_FIT_POINTS, replace=False)
                 sub = obs[pick]
-            sf = fit_sack(sub, T, shape)
+            support = None
+            origin = -T[:3, :3].T @ T[:3, 3]  # the bag frame's origin, camera frame
+            if cfg.rest_on_support and abs(seg.plane.signed_distance(origin)) < 0.3 * shape.height:
+                support = (seg.plane.normal, seg.plane.offset)  # bottom layer: on the pallet
+            sf = fit_sack(sub, T, shape, support=support)
             T, fill = sf.T_bag_obs, sf.fill
             tmpl_f = sf.deformation().apply(shape, tmpl)
             tree_f = cKDTree(tmpl_f)
@@ -564,15 +614,12 @@ def locate(
         dcov, _ = cKDTree(moved).query(tmpl_f, distance_upper_bound=2 * cfg.inlier_distance)
         coverage = float(np.isfinite(dcov).mean())
         if coverage < cfg.min_coverage:
-            rejected.append(
-                Rejected(
-                    i,
-                    len(obs),
-                    conf,
-                    f"it covers only {coverage:.0%} of the template (a fragment, or mostly hidden)",
-                )
+            return Rejected(
+                i,
+                len(obs),
+                conf,
+                f"it covers only {coverage:.0%} of the template (a fragment, or mostly hidden)",
             )
-            continue
         T_camera_bag = inverse(T_bag_camera)
         # the bag's upper part only: along its outline, a direction cell holds the bag's
         # edge and what lies beyond it, and the edge itself is often lost at grazing angles
@@ -581,40 +628,57 @@ def locate(
             upper @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3], FREE_SPACE_MARGIN
         )
         if seen < cfg.min_in_view:
-            rejected.append(
-                Rejected(
-                    i,
-                    len(obs),
-                    conf,
-                    f"at the fitted pose only {seen:.0%} of the bag lies in the camera's view "
-                    "(a pose the camera mostly did not see)",
-                )
+            return Rejected(
+                i,
+                len(obs),
+                conf,
+                f"at the fitted pose only {seen:.0%} of the bag lies in the camera's view "
+                "(a pose the camera mostly did not see)",
             )
-            continue
         if hidden > cfg.max_free_space:
-            rejected.append(
-                Rejected(
-                    i,
-                    len(obs),
-                    conf,
-                    f"at the fitted pose {hidden:.0%} of the bag would lie in front of surfaces "
-                    "the camera saw through it (a fit slid off a partly seen bag)",
-                )
+            return Rejected(
+                i,
+                len(obs),
+                conf,
+                f"at the fitted pose {hidden:.0%} of the bag would lie in front of surfaces "
+                "the camera saw through it (a fit slid off a partly seen bag)",
             )
-            continue
         if conf < cfg.min_confidence:
-            rejected.append(
-                Rejected(
-                    i,
-                    len(obs),
-                    conf,
-                    f"only {conf:.0%} of its points lie within "
-                    f"{cfg.inlier_distance * 1000:.0f} mm of the template "
-                    "(not this product, merged bags, or a bad registration)",
-                )
+            return Rejected(
+                i,
+                len(obs),
+                conf,
+                f"only {conf:.0%} of its points lie within "
+                f"{cfg.inlier_distance * 1000:.0f} mm of the template "
+                "(not this product, merged bags, or a bad registration)",
             )
-            continue
-        located.append((i, T_camera_bag, conf, rmse, len(obs), fill, coverage, hidden))
+        return (i, T_camera_bag, conf, rmse, len(obs), fill, coverage, hidden)
+
+    # instances are split into bags, and the bags fitted, independently: on ``cfg.workers``
+    # threads (Open3D's ICP and NumPy's array work run outside the GIL), in a fixed order
+    workers = 1 if cfg.method == "dcdnet" else max(1, cfg.workers)  # torch has its own threads
+    pool = None
+    if workers > 1 and seg.instances:
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(workers, thread_name_prefix="bagreg-locate")
+    run = pool.map if pool is not None else map
+    try:
+        split = list(run(instance_bags, range(len(seg.instances))))
+        t_split = time.perf_counter()
+        jobs = [job for _, bag_jobs in split for job in bag_jobs]
+        fits = iter(list(run(lambda job: coarse_fit(*job), jobs)))
+        parts = []
+        for i, (obs, bag_jobs) in enumerate(split):
+            parts += instance_parts(i, obs, [next(fits) for _ in bag_jobs])
+        t_coarse = time.perf_counter()
+        finals = list(run(lambda part: final_fit(*part), parts))
+        t_final = time.perf_counter()
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    for f in finals:
+        (rejected if isinstance(f, Rejected) else located).append(f)
     # one bag found twice (two parts of a split instance that settled on the same sack):
     # keep the better-supported fit
     keep: list[tuple] = []
@@ -667,6 +731,10 @@ def locate(
         warnings.append(
             "no bag was located" + (f"; {len(rejected)} instance(s) rejected" if rejected else "")
         )
+    timing["register_instances"] = (t_inst - t1) * 1000.0  # raw points, free space, template
+    timing["register_split"] = (t_split - t_inst) * 1000.0
+    timing["register_coarse"] = (t_coarse - t_split) * 1000.0
+    timing["register_final"] = (t_final - t_coarse) * 1000.0  # sack fits and checks
     timing["register"] = (t2 - t1) * 1000.0
     timing["total"] = (time.perf_counter() - t0) * 1000.0
     return LocateResult(frame, bags, rejected, timing, warnings)

@@ -106,6 +106,8 @@ def fit_sack(
     independent: int = 100,
     max_slope: float = 3.0,
     rim: float = 0.97,
+    support: tuple[np.ndarray, float] | None = None,
+    support_sigma: float = 0.002,
 ) -> SackFit:
     """Refines ``T_bag_obs`` for observed top-surface points ``obs`` ``(N, 3)`` of one sack,
     with its fill, sag and twist, starting from a rigid fit (ICP) that is already close.
@@ -117,6 +119,13 @@ def fit_sack(
     loses weight quickly (Cauchy, scale ``dent_scale``); elsewhere Huber's rule (``huber``).
     Falls back to the rigid fit, unchanged, when too little of the sack's profile is seen to
     tell its shape (a flat crown alone fixes neither fill nor position).
+
+    ``support`` is the plane ``(n, d)`` (obs frame, ``n . p + d`` the height above it) the
+    sack rests on, for a sack of the bottom layer: its seam plane, the bag frame's origin,
+    lies on it (the sack's bottom is flat on the pallet), to within ``support_sigma``. The
+    top alone leaves the sack's height and its fill nearly interchangeable: wrinkles' crests,
+    which keep their weight where troughs lose it, raised the fitted fill by ~0.07 and put
+    the seam plane 5-10 mm low.
 
     On 30 synthetic scenes (all deformations, `benchmarks/bags/diagnose.py`) the bags within
     5 mm and 2 deg went from 69% with Huber weights on both sides to 91%; with dents alone,
@@ -167,12 +176,21 @@ def fit_sack(
         g = J.T @ (w * d[ok]) * scale
         A[6:, 6:] += np.diag(1.0 / PRIOR_SIGMA**2)
         g[6:] += (params - PRIOR_MEAN) / PRIOR_SIGMA**2
+        if support is not None:
+            # the bag origin in the obs frame, o = -R^T t, moves by -R^T dt under the step
+            # (to first order): its height n . o + d changes by -(R n) . dt
+            n_s, d_s = support
+            js = np.zeros(9)
+            js[3:6] = -(T[:3, :3] @ n_s)
+            rs = float(n_s @ (-T[:3, :3].T @ T[:3, 3]) + d_s)
+            A += np.outer(js, js) / support_sigma**2
+            g += js * rs / support_sigma**2
         A[np.diag_indices(9)] *= 1.0 + 1e-6  # a touch of damping
         step = -np.linalg.solve(A, g)
         dT = np.eye(4)
         dT[:3, :3], dT[:3, 3] = _rotation(step[:3]), step[3:6]
         T = dT @ T
         params = np.clip(params + step[6:], lo, hi)
-        if it > 1 and np.abs(step[:6]).max() < 1e-5:  # 10 micrometres, 1e-5 rad
+        if it > 1 and np.abs(step[:6]).max() < 3e-5:  # 30 micrometres, 3e-5 rad
             break
     return SackFit(T, float(params[0]), float(params[1]), float(params[2]), used)

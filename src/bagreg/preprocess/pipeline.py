@@ -53,6 +53,9 @@ class SceneSegmentation(NamedTuple):
         instances: objects, highest first (top layer first).
         timings_ms: wall time of each stage.
         warnings: what the user should know (too few points, everything on the plane, ...).
+        source: ``(N,)`` for each input point, the index into ``points`` of the point it
+            became (its voxel's), -1 where it was dropped (not finite, outside the crop box);
+            ``None`` when the voxel grid's backend does not tell (Open3D's).
     """
 
     points: np.ndarray
@@ -61,6 +64,7 @@ class SceneSegmentation(NamedTuple):
     instances: list[Instance]
     timings_ms: dict[str, float]
     warnings: list[str]
+    source: np.ndarray | None = None
 
 
 def check_scene_units(points: np.ndarray, max_extent_m: float) -> None:
@@ -81,10 +85,13 @@ def preprocess(points: np.ndarray, cfg: PreprocessConfig | None = None) -> Scene
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise BagregError(f"expected an (N, 3) cloud, got shape {pts.shape}")
     finite = np.isfinite(pts).all(axis=1)
+    n_input = len(pts)
+    kept = None  # indices of the input points still in ``pts`` (None: all of them)
     warnings: list[str] = []
     if not finite.all():
         warnings.append(f"dropped {int((~finite).sum())} non-finite points")
         pts = pts[finite]
+        kept = np.flatnonzero(finite)
     if len(pts) == 0:
         raise BagregError("the scene has no points")
     check_scene_units(pts, cfg.max_extent_m)
@@ -99,16 +106,27 @@ def preprocess(points: np.ndarray, cfg: PreprocessConfig | None = None) -> Scene
 
     if cfg.crop.box_min is not None:
         lo, hi = np.asarray(cfg.crop.box_min), np.asarray(cfg.crop.box_max)
-        pts = pts[((pts >= lo) & (pts <= hi)).all(axis=1)]
+        inside = ((pts >= lo) & (pts <= hi)).all(axis=1)
+        pts = pts[inside]
+        kept = np.flatnonzero(inside) if kept is None else kept[inside]
         if len(pts) == 0:
             raise BagregError(
                 f"no point lies inside the crop box {cfg.crop.box_min} to "
                 f"{cfg.crop.box_max}; check its frame and units"
             )
         lap("crop")
+    into = np.arange(len(pts))  # each point of ``pts`` -> its processed point
     if cfg.voxel.size > 0 and len(pts) > cfg.voxel.min_points:
-        pts = voxel_downsample(pts, cfg.voxel.size, cfg.voxel.backend)
+        if cfg.voxel.backend == "numpy":
+            pts, into = voxel_downsample(pts, cfg.voxel.size, "numpy", return_inverse=True)
+        else:
+            pts, into = voxel_downsample(pts, cfg.voxel.size, cfg.voxel.backend), None
         lap("voxel")
+    source = None
+    if into is not None:
+        source = into if kept is None else np.full(n_input, -1, dtype=np.int64)
+        if kept is not None:
+            source[kept] = into
     labels = np.zeros(len(pts), dtype=np.int64)
     free = np.ones(len(pts), dtype=bool)  # points not yet assigned to plane/outlier/clutter
 
@@ -188,4 +206,4 @@ def preprocess(points: np.ndarray, cfg: PreprocessConfig | None = None) -> Scene
             f"{cc.min_size} points remains after background and outlier removal"
         )
     timings["total"] = sum(timings.values())
-    return SceneSegmentation(pts, labels, plane, instances, timings, warnings)
+    return SceneSegmentation(pts, labels, plane, instances, timings, warnings, source)

@@ -7,18 +7,25 @@ import numpy as np
 from bagreg.errors import BagregError
 
 
-def voxel_downsample(points: np.ndarray, voxel: float, backend: str = "numpy") -> np.ndarray:
+def voxel_downsample(
+    points: np.ndarray, voxel: float, backend: str = "numpy", return_inverse: bool = False
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Averages the points ``(N, 3)`` falling in each cube of side ``voxel`` -> ``(M, 3)``.
 
     ``numpy``: output ordered by voxel (x-major, then y, then z), deterministic; the
     reference. ``open3d``: ``voxel_down_sample``, the same averages in Open3D's order, 2-5x
     faster on large frames (benchmarks/bm_preprocess.py). A dense count over the grid was
     tried and is slower than sorting the keys: flying pixels make the grid millions of cells.
+    ``return_inverse`` (numpy only) also returns, for each input point, the index of its
+    voxel's output point ``(N,)``.
     """
     if voxel <= 0:
         raise BagregError(f"voxel size must be positive, got {voxel}")
+    if return_inverse and backend != "numpy":
+        raise BagregError("voxel_downsample: return_inverse needs the numpy backend")
     if len(points) == 0:
-        return points.reshape(0, 3)
+        empty = points.reshape(0, 3)
+        return (empty, np.zeros(0, dtype=np.int64)) if return_inverse else empty
     if backend == "open3d":
         import open3d as o3d
 
@@ -30,8 +37,10 @@ def voxel_downsample(points: np.ndarray, voxel: float, backend: str = "numpy") -
     span = keys.max(axis=0) + 1
     flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # (N,) voxel id
     _, vid, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    vid = vid.reshape(-1)
     out = np.stack([np.bincount(vid, weights=points[:, d]) for d in range(3)], axis=1)
-    return out / counts[:, None]
+    out /= counts[:, None]
+    return (out, vid) if return_inverse else out
 
 
 def farthest_point_sampling_reference(points: np.ndarray, n: int, start: int = 0) -> np.ndarray:
