@@ -24,8 +24,8 @@ WEIGHTS = ROOT / "src" / "bagreg" / "weights"
 SHIPPED = {
     "dcdnet_cpu_clean": (
         "training/dcdnet_cpu_clean/best.pt",
-        5,
-        "5 of 1..8 iterations had the lowest Error(R) on 300 validation pairs "
+        6,
+        "6 of 1..8 iterations had the lowest Error(R) on 300 validation pairs "
         "(benchmarks/results/dcdnet_val_iterations/iterations.md)",
     ),
     "dcdnet_cpu_noise": (

@@ -1,12 +1,13 @@
 """Bag-positioning accuracy on synthetic scenes with ground truth.
 
     .venv/bin/python benchmarks/bags/bm_bags.py [--scenes 200] [--methods icp,ransac,fgr]
-                                                [--out benchmarks/bags/results]
+                                                [--first-seed 0] [--out benchmarks/bags/results]
 
-For each scene of ``bagreg synth`` (seeds 0..N-1, default SceneConfig: 1-6 deformed sacks of
-one product, sometimes a second layer, a tilted camera 1.6-2.2 m up) and each registration
-method (then ICP), ``locate`` runs with the scene's hand-eye calibration, and every located
-bag is matched to the nearest true bag (within 5 cm). Reported per method:
+For each scene of ``bagreg synth`` (seeds F..F+N-1 for ``--first-seed F``, default SceneConfig:
+1-6 deformed sacks of one product, sometimes a second layer, a tilted camera 1.6-2.2 m up) and
+each registration method (then the sack fit), ``locate`` runs with the scene's hand-eye
+calibration, and every located bag is matched to the nearest true bag (within 5 cm).
+Reported per method:
 - position error (mm) and symmetry-aware rotation error (degrees) of matched bags, median,
   95th percentile, and the fraction under 5 mm and 2 degrees;
 - detection recall over *visible* bags (at least half of the bag in view) and precision
@@ -14,6 +15,10 @@ bag is matched to the nearest true bag (within 5 cm). Reported per method:
 - confidently wrong poses: located (so above the confidence threshold) but more than 20 mm
   or 10 degrees off, the number that must be zero;
 - time per scene by stage.
+Besides ``bm_bags.json`` / ``.md``, ``bags_<method>.csv`` lists every located bag against its
+nearest true bag (layer, visible fraction, errors, confidence, coverage, free space), for
+comparing runs bag by bag. Seeds 0-199 are the development scenes (the checks' thresholds
+were chosen on them); ``--first-seed 1000`` gives held-out ones.
 """
 
 from __future__ import annotations

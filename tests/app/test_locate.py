@@ -60,6 +60,26 @@ def test_locate_one_undeformed_bag_in_the_base_frame():
     assert {"confidence", "coverage", "free_space", "fill"} <= set(out["bags"][0])
 
 
+def test_locate_rejects_a_fit_sunk_into_the_pallet(monkeypatch):
+    """A fit that puts the bag 6 cm into the pallet (FGR's coarse pose on scene 173 ended
+    there, at 71% confidence) is rejected, whatever its other scores."""
+    import bagreg.app.locate as loc
+
+    fit_sack = loc.fit_sack
+
+    def sunk(*args, **kwargs):
+        fit = fit_sack(*args, **kwargs)
+        T = fit.T_bag_obs.copy()
+        T[2, 3] += 0.06  # the points 6 cm higher in the bag frame: the bag 6 cm lower
+        return fit._replace(T_bag_obs=T)
+
+    monkeypatch.setattr(loc, "fit_sack", sunk)
+    scene = render_scene(1, ONE_BAG)
+    res = locate(_cloud(scene), "cement_25kg", scene.T_base_camera)
+    assert res.bags == []
+    assert any("below the support plane" in r.reason for r in res.rejected)
+
+
 def test_locate_rejects_a_wrong_template_and_an_empty_pallet():
     scene = render_scene(1, ONE_BAG)
     small = locate(_cloud(scene), "flour_10kg", scene.T_base_camera)  # far smaller sack

@@ -610,6 +610,18 @@ def locate(
         inl = d <= cfg.inlier_distance
         rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
         T_bag_camera, conf = T, float(inl.mean())
+        T_camera_bag = inverse(T_bag_camera)
+        # a bag rests on the pallet or on other bags: no part of it lies deep below the pallet
+        moved_tmpl = tmpl_f @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3]
+        sunk = -float(seg.plane.signed_distance(moved_tmpl).min())
+        if sunk > max(0.02, 0.3 * tmpl_height):
+            return Rejected(
+                i,
+                len(obs),
+                conf,
+                f"at the fitted pose the bag reaches {sunk * 1000:.0f} mm below the support "
+                "plane (a fit sunk into the pallet)",
+            )
         moved = obs @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]
         dcov, _ = cKDTree(moved).query(tmpl_f, distance_upper_bound=2 * cfg.inlier_distance)
         coverage = float(np.isfinite(dcov).mean())
@@ -620,7 +632,6 @@ def locate(
                 conf,
                 f"it covers only {coverage:.0%} of the template (a fragment, or mostly hidden)",
             )
-        T_camera_bag = inverse(T_bag_camera)
         # the bag's upper part only: along its outline, a direction cell holds the bag's
         # edge and what lies beyond it, and the edge itself is often lost at grazing angles
         upper = tmpl_f[tmpl_f[:, 2] > 0.4 * tmpl_f[:, 2].max()]
