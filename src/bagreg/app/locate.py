@@ -611,8 +611,9 @@ def locate(
         rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
         T_bag_camera, conf = T, float(inl.mean())
         T_camera_bag = inverse(T_bag_camera)
-        # a bag rests on the pallet or on other bags: no part of it lies deep below the pallet
-        moved_tmpl = tmpl_f @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3]
+        # a bag rests on the pallet or on other bags: its frame (the undeformed template; a
+        # sagging sack's modelled ends dip below its seam plane) lies not deep below the pallet
+        moved_tmpl = tmpl @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3]
         sunk = -float(seg.plane.signed_distance(moved_tmpl).min())
         if sunk > max(0.02, 0.3 * tmpl_height):
             return Rejected(
