@@ -9,9 +9,11 @@ each registration method (then the sack fit), ``locate`` runs with the scene's h
 calibration, and every located bag is matched to the nearest true bag (within 5 cm).
 Reported per method:
 - position error (mm) and symmetry-aware rotation error (degrees) of matched bags, median,
-  95th percentile, and the fraction under 5 mm and 2 degrees;
+  95th percentile, and the fraction under 5 mm and 2 degrees; and the fraction of *visible*
+  bags located under 5 mm and 2 degrees (a bag not located counts against it);
 - detection recall over *visible* bags (at least half of the bag in view) and precision
-  over located bags; instances rejected;
+  over located bags; instances rejected; the visible bags missed, by the check that rejected
+  the fit nearest them (``missed_<method>.csv`` lists them);
 - confidently wrong poses: located (so above the confidence threshold) but more than 20 mm
   or 10 degrees off, the number that must be zero;
 - time per scene by stage.
@@ -38,6 +40,9 @@ CSV_HEADER = (
     "seed,truth_id,layer,visible,matched,position_mm,rotation_deg,vertical_mm,confidence,coverage,"
     "free_space"
 )
+# every visible bag not located, and the check that rejected a fit within 5 cm of it
+# ("no fit near it": merged into a neighbour's instance, or never an instance)
+MISSED_HEADER = "seed,truth_id,layer,visible,check"
 
 
 def _visible(bag) -> float:
@@ -59,7 +64,9 @@ def run(method: str, scenes: int, split: bool = True, first_seed: int = 0) -> di
         0,
         {"preprocess": [], "register": [], "total": []},
     )
-    visible = found_visible = located = matched = rejected = 0
+    visible = found_visible = visible_within = located = matched = rejected = 0
+    misses: dict[str, int] = {}  # visible bags not located, by the check that rejected them
+    missed = []  # (seed, truth_id, layer, visible, check)
     per_bag = []  # every located bag against its nearest true bag (CSV_HEADER)
     for seed in range(first_seed, first_seed + scenes):
         scene = render_scene(seed)
@@ -78,7 +85,8 @@ def run(method: str, scenes: int, split: bool = True, first_seed: int = 0) -> di
         errs = measure(res, scene)
         located += len(res.bags)
         rejected += len(res.rejected)
-        hit = set()
+        hit, within = set(), set()
+        truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
         for bag, e in zip(res.bags, errs, strict=True):
             per_bag.append(
                 (
@@ -98,6 +106,8 @@ def run(method: str, scenes: int, split: bool = True, first_seed: int = 0) -> di
             if e.position_mm <= MATCH_M * 1000:
                 matched += 1
                 hit.add(e.truth_id)
+                if e.position_mm < 5 and e.rotation_deg < 2:
+                    within.add(e.truth_id)
                 pos.append(e.position_mm)
                 rot.append(e.rotation_deg)
                 hor.append(e.horizontal_mm)
@@ -105,9 +115,24 @@ def run(method: str, scenes: int, split: bool = True, first_seed: int = 0) -> di
             if e.position_mm > 20 or e.rotation_deg > 10:
                 wrong += 1
         for b in scene.bags:
-            if _visible(b) >= VISIBLE:
-                visible += 1
-                found_visible += b.id in hit
+            if _visible(b) < VISIBLE:
+                continue
+            visible += 1
+            found_visible += b.id in hit
+            visible_within += b.id in within
+            if b.id in hit:
+                continue
+            # a visible bag not located: the check that rejected a fit near it, if any
+            at = truths[b.id][:3, 3]
+            near = [
+                (float(np.linalg.norm(r.T_frame_bag[:3, 3] - at)), r)
+                for r in res.rejected
+                if r.T_frame_bag is not None
+            ]
+            near = [(d, r) for d, r in near if d <= MATCH_M]
+            check = min(near, key=lambda dr: dr[0])[1].check if near else "no fit near it"
+            misses[check] = misses.get(check, 0) + 1
+            missed.append((seed, b.id, b.layer, _visible(b), check))
     p, r = np.array(pos), np.array(rot)
     return {
         "method": method,
@@ -125,12 +150,17 @@ def run(method: str, scenes: int, split: bool = True, first_seed: int = 0) -> di
         "rotation_deg_median": float(np.median(r)) if len(r) else None,
         "rotation_deg_p95": float(np.percentile(r, 95)) if len(r) else None,
         "within_5mm_2deg": float(np.mean((p < 5) & (r < 2))) if len(p) else None,
+        # of the visible bags, those located and within 5 mm and 2 degrees: the issue's
+        # target counted over every visible bag, a bag not located counting as a miss
+        "visible_within_5mm_2deg": visible_within / max(visible, 1),
+        "misses": misses,
         "horizontal_mm_median": float(np.median(hor)) if hor else None,
         "vertical_mm_median": float(np.median(ver)) if ver else None,
         "vertical_abs_mm_median": float(np.median(np.abs(ver))) if ver else None,
         "rejection_rate": rejected / max(rejected + located, 1),
         "time_ms_median": {k: statistics.median(v) for k, v in times.items()},
         "per_bag": per_bag,
+        "missed": missed,
     }
 
 
@@ -204,6 +234,11 @@ def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
             ",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row) for row in per_bag
         ]
         (out / name).write_text("\n".join(csv) + "\n")
+        missed = r.pop("missed", [])
+        csv = [MISSED_HEADER] + [
+            ",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row) for row in missed
+        ]
+        (out / name.replace("bags_", "missed_")).write_text("\n".join(csv) + "\n")
         print(json.dumps(r), flush=True)
     first_seed = rows[0].get("first_seed", 0)
     old_file = out / "bm_bags.json"
@@ -237,13 +272,13 @@ def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
         "",
         "| method (+ICP) | recall (visible) | precision | confidently wrong | pos. median / "
         "p95 (mm) | horizontal / vertical median (mm) | rot. median / p95 (deg) | within 5 mm "
-        "& 2 deg | rejected | ms/scene (preprocess, register) |",
+        "& 2 deg (located / visible) | rejected | ms/scene (preprocess, register) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
 
         def f(key: str, spec: str, r=r) -> str:  # "-" where nothing was matched
-            return "-" if r[key] is None else format(r[key], spec)
+            return "-" if r.get(key) is None else format(r[key], spec)
 
         t = r["time_ms_median"]
         lines.append(
@@ -252,9 +287,16 @@ def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
             f"{f('position_mm_median', '.1f')} / {f('position_mm_p95', '.1f')} | "
             f"{f('horizontal_mm_median', '.1f')} / {f('vertical_mm_median', '+.1f')} | "
             f"{f('rotation_deg_median', '.2f')} / {f('rotation_deg_p95', '.2f')} | "
-            f"{f('within_5mm_2deg', '.3f')} | {r['rejection_rate']:.1%} | "
+            f"{f('within_5mm_2deg', '.3f')} / {f('visible_within_5mm_2deg', '.3f')} | "
+            f"{r['rejection_rate']:.1%} | "
             f"{t['total']:.0f} ({t['preprocess']:.0f}, {t['register']:.0f}) |"
         )
+    lines += ["", "Visible bags not located, by the check that rejected the fit nearest them:", ""]
+    for r in rows:
+        m = r.get("misses")
+        if m is not None:
+            text = ", ".join(f"{k} {v}" for k, v in sorted(m.items(), key=lambda kv: -kv[1]))
+            lines.append(f"- {r['method']}: {text or 'none'}")
     (out / "bm_bags.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -77,7 +77,14 @@ def test_locate_rejects_a_fit_sunk_into_the_pallet(monkeypatch):
     scene = render_scene(1, ONE_BAG)
     res = locate(_cloud(scene), "cement_25kg", scene.T_base_camera)
     assert res.bags == []
-    assert any("below the support plane" in r.reason for r in res.rejected)
+    (rej,) = [r for r in res.rejected if r.check == "sunk"]
+    assert "below the support plane" in rej.reason
+    # the rejected pose is kept, in the result's (base) frame: the true one, 6 cm lower
+    T_true = scene.T_base_world @ scene.bags[0].T_world_bag
+    offset = rej.T_frame_bag[:3, 3] - T_true[:3, 3]
+    assert np.linalg.norm(offset[:2]) < 0.01 and offset[2] == pytest.approx(-0.06, abs=0.01)
+    out = json.loads(json.dumps(res.to_json()))  # and it goes into the JSON
+    assert out["rejected"][0]["check"] == "sunk" and len(out["rejected"][0]["T_frame_bag"]) == 4
 
 
 def test_locate_rejects_a_wrong_template_and_an_empty_pallet():

@@ -66,8 +66,12 @@ class LocateConfig:
     weights: str | None = None
     #: a point is an inlier when within this distance of the template surface, metres
     inlier_distance: float = 0.01
-    #: bags whose inlier fraction is below this are rejected, not reported
-    min_confidence: float = 0.7
+    #: bags whose inlier fraction is below this are rejected, not reported. Of the fits that
+    #: passed the other checks on scenes 0-199, the two wrong ones (57 and 89 mm off, second
+    #: layer) had 0.17 and 0.39; correct ones went down to 0.42, and 19 of them lay in
+    #: 0.6-0.7, where points of a neighbour left in their part pull the fraction down (it
+    #: was 0.7 until then)
+    min_confidence: float = 0.6
     #: ... and bags that cover less than this fraction of the template (a fragment, or a
     #: bag mostly hidden under others): too little evidence for a pose to act on. On scenes
     #: 0-199 a sack 73% hidden under a second-layer one was fitted 11 cm off with 27%
@@ -122,10 +126,16 @@ class LocatedBag(NamedTuple):
 
 
 class Rejected(NamedTuple):
+    """A fit that failed a check: which (``check``), why in words (``reason``), and the
+    rejected pose in the result's frame (``None`` where no fit was made). The pose is for
+    looking at what went wrong, never for picking."""
+
     instance: int
     num_points: int
     confidence: float
     reason: str
+    check: str = ""
+    T_frame_bag: np.ndarray | None = None
 
 
 class LocateResult(NamedTuple):
@@ -162,7 +172,13 @@ class LocateResult(NamedTuple):
         return {
             "frame": self.frame,
             "bags": bags,
-            "rejected": [r._asdict() for r in self.rejected],
+            "rejected": [
+                {
+                    **r._asdict(),
+                    "T_frame_bag": None if r.T_frame_bag is None else r.T_frame_bag.tolist(),
+                }
+                for r in self.rejected
+            ],
             "timing_ms": self.timing_ms,
             "warnings": self.warnings,
         }
@@ -622,6 +638,8 @@ def locate(
                 conf,
                 f"at the fitted pose the bag reaches {sunk * 1000:.0f} mm below the support "
                 "plane (a fit sunk into the pallet)",
+                "sunk",
+                T_camera_bag,
             )
         moved = obs @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]
         dcov, _ = cKDTree(moved).query(tmpl_f, distance_upper_bound=2 * cfg.inlier_distance)
@@ -632,6 +650,8 @@ def locate(
                 len(obs),
                 conf,
                 f"it covers only {coverage:.0%} of the template (a fragment, or mostly hidden)",
+                "coverage",
+                T_camera_bag,
             )
         # the bag's upper part only: along its outline, a direction cell holds the bag's
         # edge and what lies beyond it, and the edge itself is often lost at grazing angles
@@ -646,6 +666,8 @@ def locate(
                 conf,
                 f"at the fitted pose only {seen:.0%} of the bag lies in the camera's view "
                 "(a pose the camera mostly did not see)",
+                "in_view",
+                T_camera_bag,
             )
         if hidden > cfg.max_free_space:
             return Rejected(
@@ -654,6 +676,8 @@ def locate(
                 conf,
                 f"at the fitted pose {hidden:.0%} of the bag would lie in front of surfaces "
                 "the camera saw through it (a fit slid off a partly seen bag)",
+                "free_space",
+                T_camera_bag,
             )
         if conf < cfg.min_confidence:
             return Rejected(
@@ -663,6 +687,8 @@ def locate(
                 f"only {conf:.0%} of its points lie within "
                 f"{cfg.inlier_distance * 1000:.0f} mm of the template "
                 "(not this product, merged bags, or a bad registration)",
+                "confidence",
+                T_camera_bag,
             )
         return (i, T_camera_bag, conf, rmse, len(obs), fill, coverage, hidden)
 
@@ -701,13 +727,24 @@ def locate(
             keep.append(cand)
         else:
             rejected.append(
-                Rejected(cand[0], cand[4], cand[2], "a second fit of a bag already located")
+                Rejected(
+                    cand[0],
+                    cand[4],
+                    cand[2],
+                    "a second fit of a bag already located",
+                    "duplicate",
+                    cand[1],
+                )
             )
     located = keep
     t2 = time.perf_counter()
 
     frame = "camera" if T_base_camera is None else "base"
     T_fc = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, np.float64)
+    rejected = [
+        r if r.T_frame_bag is None else r._replace(T_frame_bag=T_fc @ r.T_frame_bag)
+        for r in rejected
+    ]
     yaw = np.radians(cfg.tool_yaw_deg)
     tool_x = np.array([np.cos(yaw), np.sin(yaw)])
     crown = np.array([0.0, 0.0, float(tmpl[:, 2].max())])
