@@ -53,11 +53,12 @@ def test_locate_one_undeformed_bag_in_the_base_frame():
     assert np.linalg.norm(bag.T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.003
     assert object_symmetric_err_r(bag.T_frame_bag[:3, :3], T_true[:3, :3], SACK_SYMMETRIES) < 0.5
     assert bag.confidence > 0.9 and bag.coverage > 0.8 and bag.free_space < 0.05
+    assert bag.in_view > 0.9
     assert bag.fill == pytest.approx(1.0, abs=0.05)
     assert bag.approach @ np.array([0.0, 0.0, -1.0]) > 0.95  # the tool comes down
     out = res.to_json("kuka")
     assert {"X", "A"} <= set(out["bags"][0]["pose"]["kuka"])
-    assert {"confidence", "coverage", "free_space", "fill"} <= set(out["bags"][0])
+    assert {"confidence", "coverage", "free_space", "fill", "in_view"} <= set(out["bags"][0])
 
 
 def test_locate_rejects_a_fit_sunk_into_the_pallet(monkeypatch):

@@ -123,6 +123,9 @@ class LocatedBag(NamedTuple):
     #: the fraction of the fitted bag's surface that would lie in front of what the camera
     #: saw along the same rays (0 for a consistent fit; see ``LocateConfig.max_free_space``)
     free_space: float = 0.0
+    #: the fraction of the fitted bag's upper part that lies along directions the camera saw
+    #: (``LocateConfig.min_in_view``)
+    in_view: float = 1.0
 
 
 class Rejected(NamedTuple):
@@ -165,6 +168,7 @@ class LocateResult(NamedTuple):
                 "fill": b.fill,
                 "coverage": b.coverage,
                 "free_space": b.free_space,
+                "in_view": b.in_view,
             }
             if pose_format != "json":
                 entry["pose"] = {pose_format: to_pose_format(b.T_frame_bag, pose_format)}
@@ -690,7 +694,7 @@ def locate(
                 "confidence",
                 T_camera_bag,
             )
-        return (i, T_camera_bag, conf, rmse, len(obs), fill, coverage, hidden)
+        return (i, T_camera_bag, conf, rmse, len(obs), fill, coverage, hidden, seen)
 
     # instances are split into bags, and the bags fitted, independently: on ``cfg.workers``
     # threads (Open3D's ICP and NumPy's array work run outside the GIL), in a fixed order
@@ -749,7 +753,7 @@ def locate(
     tool_x = np.array([np.cos(yaw), np.sin(yaw)])
     crown = np.array([0.0, 0.0, float(tmpl[:, 2].max())])
     bags = []
-    for i, T_cb, conf, rmse, npts, fill, coverage, hidden in located:
+    for i, T_cb, conf, rmse, npts, fill, coverage, hidden, seen in located:
         T = T_fc @ T_cb
         # of the equivalent poses (symmetries of the template), the one whose x axis points
         # most along the tool's yaw, so the wrist turns least
@@ -758,7 +762,7 @@ def locate(
         grasp = T[:3, :3] @ (crown * np.array([1.0, 1.0, fill])) + T[:3, 3]
         approach = -T[:3, 2]  # the tool moves down onto the top surface, along -z of the bag
         bags.append(
-            LocatedBag(i, T, grasp, approach, conf, rmse, npts, name, fill, coverage, hidden)
+            LocatedBag(i, T, grasp, approach, conf, rmse, npts, name, fill, coverage, hidden, seen)
         )
     # pick order: top layer first (highest grasp point, in 8 cm bands), then nearest the base
     if frame == "base":

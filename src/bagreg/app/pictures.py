@@ -29,7 +29,8 @@ def plot_locate_png(
     max_points: int = 80000,
 ) -> Path:
     """Top view of the scene (grey, by height), each located bag's template at its pose
-    (coloured, numbered in pick order) and its grasp point and approach arrow."""
+    (coloured, numbered in pick order) and its grasp point and approach arrow; rejected fits
+    faint red, labelled with the check they failed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -66,6 +67,13 @@ def plot_locate_png(
             fontsize=9,
             bbox={"facecolor": col, "alpha": 0.6, "pad": 1},
         )
+    for r in result.rejected:  # where a fit was made and failed a check: red, with the check
+        if r.T_frame_bag is None or r.check == "duplicate":
+            continue
+        t = template[::2] @ r.T_frame_bag[:3, :3].T + r.T_frame_bag[:3, 3]
+        ax.scatter(t[:, 0], t[:, 1], s=0.8, color="tab:red", alpha=0.4, linewidths=0)
+        c = r.T_frame_bag[:3, 3]
+        ax.text(c[0], c[1], f"rejected: {r.check}", color="tab:red", fontsize=8, ha="center")
     ax.set_aspect("equal")
     ax.set_xlabel(f"x ({result.frame} frame, m)")
     ax.set_ylabel(f"y ({result.frame} frame, m)")
@@ -122,6 +130,21 @@ def locate_html(
                 mode="lines+markers",
                 name=f"grasp {b.id + 1}",
                 line={"width": 6},
+            )
+        )
+    for r in result.rejected:  # hidden until clicked in the legend
+        if r.T_frame_bag is None or r.check == "duplicate":
+            continue
+        t = template[::4] @ r.T_frame_bag[:3, :3].T + r.T_frame_bag[:3, 3]
+        data.append(
+            go.Scatter3d(
+                x=t[:, 0],
+                y=t[:, 1],
+                z=t[:, 2],
+                mode="markers",
+                name=f"rejected ({r.check})",
+                marker={"size": 1.5, "color": "red"},
+                visible="legendonly",
             )
         )
     fig = go.Figure(data=data)
