@@ -109,17 +109,14 @@ def locate_html(
             marker={"size": 1, "color": pts[:, 2], "colorscale": "Greys"},
         )
     ]
+
+    def placed(T: np.ndarray, name: str, **kwargs) -> go.Scatter3d:  # the template at T
+        t = template[::2] @ T[:3, :3].T + T[:3, 3]
+        return go.Scatter3d(x=t[:, 0], y=t[:, 1], z=t[:, 2], mode="markers", name=name, **kwargs)
+
     for b in result.bags:
-        t = template[::2] @ b.T_frame_bag[:3, :3].T + b.T_frame_bag[:3, 3]
         data.append(
-            go.Scatter3d(
-                x=t[:, 0],
-                y=t[:, 1],
-                z=t[:, 2],
-                mode="markers",
-                name=f"bag {b.id + 1} ({b.confidence:.2f})",
-                marker={"size": 1.5},
-            )
+            placed(b.T_frame_bag, f"bag {b.id + 1} ({b.confidence:.2f})", marker={"size": 1.5})
         )
         g, a = b.grasp_point, b.approach
         data.append(
@@ -133,20 +130,11 @@ def locate_html(
             )
         )
     for r in result.rejected:  # hidden until clicked in the legend
-        if r.T_frame_bag is None or r.check == "duplicate":
-            continue
-        t = template[::4] @ r.T_frame_bag[:3, :3].T + r.T_frame_bag[:3, 3]
-        data.append(
-            go.Scatter3d(
-                x=t[:, 0],
-                y=t[:, 1],
-                z=t[:, 2],
-                mode="markers",
-                name=f"rejected ({r.check})",
-                marker={"size": 1.5, "color": "red"},
-                visible="legendonly",
+        if r.T_frame_bag is not None and r.check != "duplicate":
+            red = {"size": 1.5, "color": "red"}
+            data.append(
+                placed(r.T_frame_bag, f"rejected ({r.check})", marker=red, visible="legendonly")
             )
-        )
     fig = go.Figure(data=data)
     fig.update_layout(
         scene={"aspectmode": "data"},
