@@ -41,7 +41,8 @@ CSV_HEADER = (
     "free_space"
 )
 # every visible bag not located, and the check that rejected a fit within 5 cm of it
-# ("no fit near it": merged into a neighbour's instance, or never an instance)
+# ("no fit near it": its fit slid further and was rejected, or it was never an instance
+# of its own)
 MISSED_HEADER = "seed,truth_id,layer,visible,check"
 
 
@@ -219,6 +220,11 @@ def main() -> None:
             write_report(args.out, args.scenes, 1, [{**row, **stamp}])
 
 
+def _write_csv(path: Path, header: str, rows: list[tuple]) -> None:
+    lines = [",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row) for row in rows]
+    path.write_text("\n".join([header, *lines]) + "\n")
+
+
 def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
     """Writes bm_bags.json and bm_bags.md in ``out``: ``rows`` plus the rows of other methods
     that an earlier run on the same scenes left there (each row says when and at which
@@ -227,18 +233,9 @@ def write_report(out: Path, scenes: int, jobs: int, rows: list[dict]) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     for r in rows:  # each matched bag of a row, for comparing runs bag by bag
-        per_bag = r.pop("per_bag", [])
         name = f"bags_{r['method']}{'' if r['split'] else '_nosplit'}.csv"
-        csv = [CSV_HEADER]
-        csv += [
-            ",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row) for row in per_bag
-        ]
-        (out / name).write_text("\n".join(csv) + "\n")
-        missed = r.pop("missed", [])
-        csv = [MISSED_HEADER] + [
-            ",".join(f"{v:.4f}" if isinstance(v, float) else str(v) for v in row) for row in missed
-        ]
-        (out / name.replace("bags_", "missed_")).write_text("\n".join(csv) + "\n")
+        _write_csv(out / name, CSV_HEADER, r.pop("per_bag", []))
+        _write_csv(out / name.replace("bags_", "missed_"), MISSED_HEADER, r.pop("missed", []))
         print(json.dumps(r), flush=True)
     first_seed = rows[0].get("first_seed", 0)
     old_file = out / "bm_bags.json"
