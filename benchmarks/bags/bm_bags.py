@@ -26,10 +26,12 @@ comparing runs bag by bag. Seeds 0-199 are the development scenes (the checks' t
 were chosen on them); ``--first-seed 1000`` gives held-out ones, for every kind.
 
 ``--kind``, ``--sensor`` and ``--world`` choose the scenes (docs/scenes.md); the report says
-which. ``locate`` runs once per template a scene holds (the truth's ``template``: a sack
-name, or ``box:LxWxH`` for cartons), and its fits are matched to the true packages of that
-template. Where ``locate`` refuses a template (before it knew ``box:`` specs), the report
-counts the refusals (``locate_errors``) and its packages as missed ("locate error").
+which. ``locate`` runs once per scene with every template the scene holds, comma-separated
+(the truths' ``template``: a sack name, or ``box:LxWxH`` for each carton size), as a cell with
+a mixed pallet calls it; each located package is matched to the true packages of the template
+it was reported with (one reported with a template the scene does not hold is confidently
+wrong). Where ``locate`` refuses a scene, the report counts the refusals (``locate_errors``)
+and its packages as missed ("locate error").
 """
 
 from __future__ import annotations
@@ -56,6 +58,20 @@ CSV_HEADER = (
 # ("no fit near it": its fit slid further and was rejected, or it was never an instance
 # of its own)
 MISSED_HEADER = "seed,truth_id,layer,visible,check"
+
+
+def _template_name(template: str) -> str:
+    """The name ``locate`` reports a scene's template under (``box:`` sizes normalised)."""
+    from bagreg.app.templates import parse_templates
+
+    return parse_templates(template)[0].name
+
+
+def _stage_sum(timing: dict[str, float], stage: str) -> float:
+    """A stage's time summed over the templates of a call (keys ``stage`` or
+    ``template:stage``); NaN when no template's path reports it (the cartons' path)."""
+    vals = [v for k, v in timing.items() if k == stage or k.endswith(":" + stage)]
+    return sum(vals) if vals else float("nan")
 
 
 def _visible(bag) -> float:
@@ -96,36 +112,45 @@ def run(
         scene = render_scene(seed, cfg, sensor=sensor)
         cloud = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
         cloud = cloud[np.isfinite(cloud).all(axis=1)]
-        # one locate per template the scene holds (one for sacks and cartons scenes, whose
-        # packages are one product; a mixed scene has a box spec and a sack template), each
-        # measured against the true packages of its template only
+        # one locate call with every template the scene holds (one for a sacks scene; two
+        # carton sizes, or a carton size and a sack, on a pallet: the mixed-pallet call a
+        # cell makes), each located package measured against the true packages of the
+        # template it was reported with
         templates = list(dict.fromkeys(b.template for b in scene.bags))
+        names = [_template_name(t) for t in templates]
         hit, within = set(), set()
         rejected_near: dict[int, list] = {}  # truth id -> the rejected fits of its template
-        total_ms = pre_ms = reg_ms = 0.0
-        for template in templates:
-            truth_ids = [b.id for b in scene.bags if b.template == template]
-            t = time.perf_counter()
-            try:
-                res = locate(
-                    cloud, template, scene.T_base_camera, LocateConfig(method=method, split=split)
-                )
-            except BagregError as e:
-                total_ms += (time.perf_counter() - t) * 1000
-                errors.append((seed, template, str(e)))
-                for i in truth_ids:
-                    rejected_near[i] = None
-                continue
-            total_ms += (time.perf_counter() - t) * 1000
-            pre_ms += res.timing_ms.get("preprocess_total", float("nan"))
-            reg_ms += res.timing_ms.get("register", float("nan"))  # the carton path has none
-            own = scene._replace(bags=[scene.bags[i] for i in truth_ids])
-            errs = [replace(e, truth_id=truth_ids[e.truth_id]) for e in measure(res, own)]
+        t = time.perf_counter()
+        try:
+            res = locate(
+                cloud,
+                ",".join(templates),
+                scene.T_base_camera,
+                LocateConfig(method=method, split=split),
+            )
+        except BagregError as e:
+            errors.append((seed, ",".join(templates), str(e)))
+            res = None
+        total_ms = (time.perf_counter() - t) * 1000
+        pre_ms = reg_ms = float("nan")
+        if res is not None:
+            pre_ms = _stage_sum(res.timing_ms, "preprocess_total")
+            reg_ms = _stage_sum(res.timing_ms, "register")
             located += len(res.bags)
             rejected += len(res.rejected)
+        for template, name in zip(templates, names, strict=True):
+            truth_ids = [b.id for b in scene.bags if b.template == template]
             for i in truth_ids:
-                rejected_near[i] = res.rejected
-            for bag, e in zip(res.bags, errs, strict=True):
+                rejected_near[i] = None if res is None else res.rejected
+            if res is None:
+                continue
+            mine = [b for b in res.bags if b.template == name]
+            own = scene._replace(bags=[scene.bags[i] for i in truth_ids])
+            errs = [
+                replace(e, truth_id=truth_ids[e.truth_id])
+                for e in measure(res._replace(bags=mine), own)
+            ]
+            for bag, e in zip(mine, errs, strict=True):
                 per_bag.append(
                     (
                         seed,
@@ -151,6 +176,11 @@ def run(
                     hor.append(e.horizontal_mm)
                     ver.append(e.vertical_mm)
                 if e.position_mm > 20 or e.rotation_deg > 10:
+                    wrong += 1
+            # a package reported with a template no true package of the scene has
+        if res is not None:
+            for bag in res.bags:
+                if bag.template not in names:
                     wrong += 1
         times["total"].append(total_ms)
         times["preprocess"].append(pre_ms)

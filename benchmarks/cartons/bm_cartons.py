@@ -91,7 +91,7 @@ def main() -> None:
     ap.add_argument("--locate", action="store_true", help="time the whole locate")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     args = ap.parse_args()
-    from bagreg.train.checkpoint import git_revision
+    from bagreg.provenance import git_revision
 
     load_before = os.getloadavg()[0]
     run(0, args.locate)  # warm-up: imports, template clouds

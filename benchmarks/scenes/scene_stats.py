@@ -79,7 +79,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
     args = ap.parse_args()
-    from bagreg.train.checkpoint import git_revision
+    from bagreg.provenance import git_revision
 
     res = stats(args.seeds)
     meta = {

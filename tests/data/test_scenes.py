@@ -48,9 +48,10 @@ def test_scene_is_a_function_of_seed_kind_and_sensor():
     assert not np.array_equal(other.T_world_camera, a.T_world_camera)
 
 
-def test_carton_frame_is_the_box_centre_with_z_up():
-    """The depth at the projection of each well-seen carton's top-face centre (0, 0, H/2) is
-    that point's depth: the truth's frame is the box centre, z up along its height."""
+def test_carton_frame_is_the_bottom_centre_with_z_up():
+    """The depth at the projection of each well-seen carton's top-face centre (0, 0, H) is
+    that point's depth: the truth's frame is the centre of the box's bottom, z up along its
+    height (the frame of ``locate``'s ``box:`` template)."""
     scene = render_scene(1, SceneConfig(kind="cartons"), sensor=OFF)
     K = scene.intrinsics
     T_cw = inverse(scene.T_world_camera)
@@ -60,7 +61,7 @@ def test_carton_frame_is_the_box_centre_with_z_up():
         if b.visible_points < 0.9 * b.footprint_pixels:
             continue
         box = parse_box_spec(b.template)
-        p = (T_cw @ b.T_world_bag @ np.array([0, 0, box.height / 2, 1.0]))[:3]
+        p = (T_cw @ b.T_world_bag @ np.array([0, 0, box.height, 1.0]))[:3]
         u, v = p[0] / p[2] * K.fx + K.cx, p[1] / p[2] * K.fy + K.cy
         if not (0 <= u < K.width - 1 and 0 <= v < K.height - 1):
             continue

@@ -66,7 +66,7 @@ def _pose(
     n = np.array([0.0, 0.0, 1.0])
     z_at = c.z_top
     top = pts_s[inside]
-    top = top[np.abs(top[:, 2] - c.z_top) <= DIP]
+    top = top[np.abs(top[:, 2] - c.top_height(top[:, :2])) <= DIP]
     if len(top) >= 30:
         centre = top.mean(axis=0)
         _, _, vt = np.linalg.svd(top - centre, full_matrices=False)
@@ -154,7 +154,10 @@ def check_carton(
     rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
     dcov, _ = cKDTree(obs).query(spec.points, distance_upper_bound=2 * limits.inlier_distance)
     coverage = float(np.isfinite(dcov).mean())
-    upper = spec.points[spec.points[:, 2] > 0.4 * spec.points[:, 2].max()]
+    # free space is judged on the top face only: a carton's walls, seen edge-on from above,
+    # are where depth cameras drop out (shadows, grazing angles), and there the camera sees
+    # the deck through them
+    upper = spec.points[spec.points[:, 2] >= spec.points[:, 2].max() - 1e-6]
     T = carton.T_camera_bag
     hidden, seen = depth_index.free_space(upper @ T[:3, :3].T + T[:3, 3], limits.free_space_margin)
     out = CartonCheck(conf, rmse, coverage, hidden, seen)

@@ -85,6 +85,10 @@ class LocateConfig:
     split_ratio: float = 1.5
     #: threads that fit instances and bags side by side (the target machine has two cores)
     workers: int = 2
+    #: the plane the bags stand on: "packages" (of the planes parallel to the dominant one,
+    #: the one over which points stand at the template's height: a pallet's deck, not the
+    #: floor around it; ``support.choose_support``) or "largest" (RANSAC's dominant plane)
+    support: str = "packages"
     #: region of interest ``(xmin, xmax, ymin, ymax[, zmin, zmax])``, metres, in the result's
     #: frame (the base frame with a hand-eye): only its points are candidates (``app.mixed``)
     roi: tuple[float, ...] | None = None

@@ -35,6 +35,8 @@ CELL, COARSE = 0.005, 2
 #: a cell more than this below the highest cell within ``DIP_RADIUS`` is in a dip (a gap or
 #: rounded edge between cartons), metres: three to four times the per-cell noise at 2 m
 DIP, DIP_RADIUS = 0.008, 0.025
+#: a dip is a valley between packages only where it runs at least this far (metres)
+DIP_MIN_LENGTH = 0.04
 #: the core of a footprint (what must be top) is the footprint shrunk by this, metres
 CORE_MARGIN = 0.01
 #: two footprints overlap when they do shrunk by this each (metres): found cartons a degree
@@ -93,9 +95,10 @@ class Candidate(NamedTuple):
     Attributes:
         template: index of its ``Footprint`` in the list searched.
         x, y: its centre, metres; yaw: its x axis's angle from the support frame's x, radians.
-        z_top: the median height of its top cells, metres.
+        z_top: its top's height over its centre, metres.
         layer: 1 on the support plane, 2 on one carton of its kind, ...
         score: its score (``score_maps``; ``score_at`` once refined).
+        slope: ``(dz/dx, dz/dy)`` of its top's plane (a carton that leans; 0 until refined).
     """
 
     template: int
@@ -105,6 +108,11 @@ class Candidate(NamedTuple):
     z_top: float
     layer: int
     score: float
+    slope: tuple[float, float] = (0.0, 0.0)
+
+    def top_height(self, xy: np.ndarray) -> np.ndarray:
+        """``(N,)`` the height of its top's plane over support-frame points ``(N, 2)``."""
+        return self.z_top + (xy - [self.x, self.y]) @ np.asarray(self.slope)
 
     def contains(self, xy: np.ndarray, fp: Footprint, margin: float = 0.0) -> np.ndarray:
         """``(N,)`` bool: which support-frame points ``(N, 2)`` lie in its footprint grown by
@@ -164,7 +172,23 @@ def dip_mask(hm: HeightMap) -> np.ndarray:
         before = _shift(m, 1 + (r - 1) // 2, axis)
         after = _shift(m, -(1 + r // 2), axis)
         dip |= np.minimum(before, after) - h0 > DIP
-    return valid & dip
+    return _long_only(valid & dip, max(2, round(DIP_MIN_LENGTH / hm.cell)))
+
+
+def _long_only(dip: np.ndarray, cells: int) -> np.ndarray:
+    """``dip`` without its pieces whose bounding box is under ``cells`` long both ways: the
+    valley between two cartons runs along their sides, while a stereo camera's spatially
+    correlated noise dents a flat top in blobs a centimetre or two across."""
+    from scipy import ndimage
+
+    lab, n = ndimage.label(dip, structure=np.ones((3, 3), dtype=bool))
+    if n == 0:
+        return dip
+    boxes = ndimage.find_objects(lab)
+    keep = np.zeros(n + 1, dtype=bool)
+    for k, (rs, cs) in enumerate(boxes, start=1):
+        keep[k] = max(rs.stop - rs.start, cs.stop - cs.start) >= cells
+    return keep[lab]
 
 
 def top_mask(hm: HeightMap, top: float, band: float, dips: np.ndarray) -> np.ndarray:

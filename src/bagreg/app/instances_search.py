@@ -33,7 +33,10 @@ from bagreg.app.footprints import (
 )
 from bagreg.app.support import top_band
 
-#: the refinement keeps the yaw within this of the coarse yaw, degrees
+#: a top region whose area is within this range of a footprint's is that footprint's carton
+#: alone (its rounded edges and labels make it a little smaller than the footprint)
+REGION_AREA = (0.6, 1.1)
+#: the refinement keeps the yaw within this of the scanned yaw, degrees
 REFINE_YAW = 6.0
 #: the refinement's yaw comes from height gradients this far either side of the sides, m
 EDGE_BAND = 0.02
@@ -194,30 +197,108 @@ def _edge_yaw(cand: Candidate, fp: Footprint, hm: HeightMap, grad: Gradients) ->
 
 
 def refine(
-    cand: Candidate, fp: Footprint, hm: HeightMap, grad: Gradients, cells: TopCells
+    cand: Candidate,
+    fp: Footprint,
+    hm: HeightMap,
+    grad: Gradients,
+    cells: TopCells,
+    regions: np.ndarray | None = None,
 ) -> Candidate:
     """``cand`` with its centre at the centroid of its top cells (those inside it within
-    ``DIP`` of their median height: a carton's top less its rounded edges is symmetric about
-    its centre, whatever lies around it) and its yaw that of its edges (``_edge_yaw``), within
-    ``REFINE_YAW`` of the coarse yaw; alternated ``REFINE_ROUNDS`` times. ``z_top``: the
-    median top height."""
+    ``DIP`` of its top's plane: a carton's top less its rounded edges is symmetric about its
+    centre, whatever lies around it) and its yaw that of their major axis (``_moment_yaw``),
+    within ``REFINE_YAW`` of the starting yaw; alternated ``REFINE_ROUNDS`` times. Its top is
+    a plane (``z_top`` over its centre, ``slope``: a carton may lean), fitted to its top cells.
+
+    ``regions``: the connected regions of the top mask (``scipy.ndimage.label``). Where the
+    region under the candidate's core has about a footprint's area (dips or drops all round
+    it: an isolated carton, or one whose gaps show), the start is that region's centroid and
+    major axis: the coarse search's yaw can be well off on such a carton, whose score barely
+    changes with yaw."""
+    fixed_yaw = False
+    if regions is not None:
+        start = _region_start(cand, fp, hm, regions)
+        fixed_yaw, cand = start is not cand, start
     near = np.hypot(*(cells.xy - [cand.x, cand.y]).T) <= np.hypot(fp.length, fp.width) / 2 + 0.05
     xy, z = cells.xy[near], cells.z[near]
     yaw0, lim = cand.yaw, np.radians(REFINE_YAW)
     inside = cand.contains(xy, fp)
     if inside.sum() < 10:
         return cand
-    z_top = float(np.median(z[inside]))
+    cand = _top_plane(cand._replace(z_top=float(np.median(z[inside]))), xy[inside], z[inside])
     for _ in range(REFINE_ROUNDS):
-        inside = cand.contains(xy, fp, margin=OWN_MARGIN) & (np.abs(z - z_top) <= DIP)
+        inside = cand.contains(xy, fp, margin=OWN_MARGIN)
+        inside &= np.abs(z - cand.top_height(xy)) <= DIP
         if inside.sum() < 10:
             return cand
-        z_top = float(np.median(z[inside]))
         cx, cy = xy[inside].mean(axis=0)
-        cand = cand._replace(x=float(cx), y=float(cy))
+        cand = _top_plane(cand._replace(x=float(cx), y=float(cy)), xy[inside], z[inside])
+        if fixed_yaw:  # the region's own yaw: the edges' gradients would only blur it
+            continue
         yaw = _edge_yaw(cand, fp, hm, grad)
         cand = cand._replace(yaw=float(np.clip(yaw, yaw0 - lim, yaw0 + lim)))
-    return cand._replace(z_top=z_top)
+    return cand
+
+
+def _region_start(cand: Candidate, fp: Footprint, hm: HeightMap, regions: np.ndarray) -> Candidate:
+    """``cand`` moved to the centroid and turned to the major axis of the top region under
+    its core, when that region's area is ``REGION_AREA`` of its footprint's (else as it is)."""
+    half = np.hypot(fp.length, fp.width) / 2
+    lo = np.maximum(hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0], 0)
+    hi = np.minimum(hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1, regions.shape)
+    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
+    xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    lab = regions[i.ravel(), j.ravel()]
+    core = lab[cand.contains(xy, fp, -CORE_MARGIN) & (lab > 0)]
+    if len(core) == 0:
+        return cand
+    own = int(np.bincount(core).argmax())
+    region = np.argwhere(regions == own)
+    area = len(region) * hm.cell**2 / (fp.length * fp.width)
+    if not REGION_AREA[0] <= area <= REGION_AREA[1]:
+        return cand
+    rxy = hm.origin + (region[:, ::-1] + 0.5) * hm.cell
+    c = cand._replace(x=float(rxy[:, 0].mean()), y=float(rxy[:, 1].mean()))
+    return c._replace(yaw=fit_yaw(rxy - [c.x, c.y], fp, cand.yaw, 0.5 * fp.turns))
+
+
+def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
+    """The yaw (radians) within ``span`` degrees of ``yaw`` at which the footprint, centred
+    on the origin, holds the most of the cells ``xy`` ``(N, 2)`` (a region's cells about its
+    centroid): 1-degree steps, then 0.1 degrees about the best; of equal counts, the middle.
+    Unlike the region's second moments, the footprint's known size tells a nearly square
+    top's yaw (its corners stick out when it is turned)."""
+
+    def best(yaws: np.ndarray) -> float:
+        c, s = np.cos(yaws), np.sin(yaws)
+        u = xy[:, :1] * c + xy[:, 1:] * s  # (N, K) along each yaw
+        v = -xy[:, :1] * s + xy[:, 1:] * c
+        count = ((np.abs(u) <= fp.length / 2) & (np.abs(v) <= fp.width / 2)).sum(axis=0)
+        top = np.flatnonzero(count == count.max())
+        return float(yaws[top].mean()) if np.ptp(top) <= len(top) else float(yaws[top[0]])
+
+    coarse = best(yaw + np.radians(np.arange(-span, span + 0.5, 1.0)))
+    return best(coarse + np.radians(np.arange(-1.0, 1.05, 0.1)))
+
+
+def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
+    """``cand`` with its top's plane (``z_top`` over its centre, ``slope``) fitted by least
+    squares to top cells ``xy`` ``(K, 2)``, ``z`` ``(K,)``, then again on those within ``DIP``
+    of the first fit; a slope steeper than ``support.MAX_TILT_DEG`` is no resting package's
+    and leaves the top level at the cells' median."""
+    from bagreg.app.support import MAX_TILT_DEG
+
+    keep = np.ones(len(z), dtype=bool)
+    for _ in range(2):
+        if keep.sum() < 10:
+            break
+        a = np.column_stack([xy[keep] - [cand.x, cand.y], np.ones(int(keep.sum()))])
+        sx, sy, z0 = np.linalg.lstsq(a, z[keep], rcond=None)[0]
+        if np.hypot(sx, sy) > np.tan(np.radians(MAX_TILT_DEG)):
+            return cand._replace(z_top=float(np.median(z)), slope=(0.0, 0.0))
+        cand = cand._replace(z_top=float(z0), slope=(float(sx), float(sy)))
+        keep = np.abs(z - cand.top_height(xy)) <= DIP
+    return cand
 
 
 def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, np.ndarray]]:
@@ -225,7 +306,9 @@ def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, n
     need = MIN_LAYER_FILL * fp.length * fp.width / hm.cell**2
     out = []
     for k in range(1, MAX_LAYERS + 1):
-        m = top_mask(hm, k * fp.height, top_band(fp.height), dips)
+        m = top_mask(
+            hm, k * fp.height, top_band(fp.height, np.hypot(fp.length, fp.width) / 2), dips
+        )
         if m.sum() >= need:
             out.append((k, m))
     return out
@@ -273,6 +356,7 @@ def search(
     ).reshape(-1, 2)
     alive = np.ones(len(cands), dtype=bool)
     found: list[Candidate] = []
+    regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
     while alive.any():
         i = int(np.flatnonzero(alive)[0])
         alive[i] = False
@@ -282,7 +366,9 @@ def search(
         c = Candidate(t, float(x), float(y), float(yaw), float(k * fp.height), k, float(s))
         m, cells = tops[t, k]
         edge = half_seen - m  # see ``score_maps``
-        c = refine(c, fp, hm, grad, cells)
+        if (t, k) not in regions:
+            regions[t, k] = ndimage.label(m)[0]
+        c = refine(c, fp, hm, grad, cells, regions[t, k])
         # the refined pose must still look like a carton (a footprint turned a quarter off,
         # refined onto a carton's top, does not)
         fine = score_at(c, fp, hm, m, edge)

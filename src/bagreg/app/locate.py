@@ -229,7 +229,15 @@ def locate(
     t0 = time.perf_counter()
     tmpl = resolve_template(template)
     sample, warnings = _raw_sample(points)
-    seg = preprocess(sample, preprocess_cfg)
+    if cfg.support not in ("packages", "largest"):
+        raise BagregError(f"locate support {cfg.support!r}: choose packages or largest")
+    support = None
+    if preprocess_cfg.plane.enabled and cfg.support == "packages" and len(sample) >= 3:
+        from bagreg.app.support import choose_support
+
+        sp = choose_support(sample, [float(np.ptp(tmpl.points[:, 2]))])
+        support = (sp.normal, sp.offset)
+    seg = preprocess(sample, preprocess_cfg, plane=support)
     timing = {f"preprocess_{k}": v for k, v in seg.timings_ms.items()}
     warnings += seg.warnings
     if seg.plane is None:

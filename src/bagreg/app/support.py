@@ -27,6 +27,15 @@ MIN_PLANE_FRACTION = 0.01
 #: a point within this of a template's top height (or this fraction of the height) above a
 #: plane counts for that plane as a package top standing on it
 TOP_BAND, TOP_BAND_FRACTION = 0.02, 0.1
+#: a package's top may lean this far from the support plane (degrees): cartons not sitting
+#: flat on a deck or a lower layer, a crushed corner (a steeper fitted top is no resting
+#: package's)
+MAX_TILT_DEG = 6.0
+#: the band of a template's top height widens by what a lean of this many degrees raises or
+#: lowers its corners: less than ``MAX_TILT_DEG``, so that the bands of two carton sizes
+#: 5 cm apart in height stay apart (at 6 degrees the 0.40 x 0.30 x 0.20 carton's band took
+#: in the 0.25 m tops of the larger ones on the synthetic pallets, and 3 of 260 were lost)
+LEAN_BAND_DEG = 3.0
 #: planes whose support score is at least this fraction of the best one's are all supports;
 #: the highest of them is chosen (a deck with cartons on it, not the floor under the pallet)
 TIE_FRACTION = 0.5
@@ -150,9 +159,12 @@ def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray,
     return sorted(planes, key=lambda nd: nd[1])
 
 
-def top_band(height: float) -> float:
-    """Half-width (metres) of the band around a template's top height counted as its top."""
-    return max(TOP_BAND, TOP_BAND_FRACTION * height)
+def top_band(height: float, half_diagonal: float = 0.0) -> float:
+    """Half-width (metres) of the band around a template's top height counted as its top:
+    its height's tolerance, plus what a lean of ``LEAN_BAND_DEG`` moves the corners of a top
+    ``half_diagonal`` from its centre to its corners."""
+    lean = half_diagonal * np.sin(np.radians(LEAN_BAND_DEG))
+    return max(TOP_BAND, TOP_BAND_FRACTION * height) + lean
 
 
 def choose_support(points: np.ndarray, heights: list[float], seed: int = 0) -> SupportPlane:

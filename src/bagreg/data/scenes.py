@@ -126,6 +126,10 @@ class SceneConfig:
     #: cartons: yaw jitter and tilt (not sitting flat) about each horizontal axis, degrees
     carton_yaw_deg: float = 3.0
     carton_tilt_deg: float = 4.0
+    #: cartons: how far a top face's rounded edges fall at the very edge, and over what
+    #: width, metres (touching cartons meet in a dip ~20 mm deep: the real frame of #15)
+    carton_edge_drop: tuple[float, float] = (0.010, 0.025)
+    carton_edge_width: tuple[float, float] = (0.008, 0.020)
     #: cartons: the fraction of the larger of the two sizes
     big_carton_fraction: float = 0.15
     #: cartons: chance that 1-3 cartons are missing (a partly unloaded pallet)
@@ -158,8 +162,8 @@ class BagTruth(NamedTuple):
 
     ``template`` is what ``locate`` takes: a sack template name, or ``box:LxWxH`` for a
     carton; ``kind`` is ``sack`` or ``carton``. A sack's frame: the centre of its seam plane
-    (``bagreg.data.bags``); a carton's: the centre of the box, z up, x along its length
-    (``bagreg.data.cartons``).
+    (``bagreg.data.bags``); a carton's: the centre of its bottom face, z up, x along its
+    length (the frame of ``locate``'s ``box:`` template, ``bagreg.app.templates``).
     """
 
     id: int
@@ -465,7 +469,9 @@ def _render_pallet_world(
             marks = TopMarks(
                 tape, _label_rects(rng, box.length / 2, box.width / 2, cfg.label_probability)
             )
-            s = Solid(pkg.T_world_obj, np.array(box.size) / 2, i, marks)
+            # rounded cardboard edges: the top falls 10-25 mm over its last 8-20 mm
+            edge = (rng.uniform(*cfg.carton_edge_drop), rng.uniform(*cfg.carton_edge_width))
+            s = Solid(pkg.T_world_obj, np.array(box.size) / 2, i, marks, *edge)
             draw_solid(canvas, K, T_camera_world, s)
             footprint = solid_footprint(K, T_camera_world, s)
             bounds.append(s)
@@ -486,7 +492,10 @@ def _render_pallet_world(
             centre[:3, 3] += centre[:3, 2] * shape.height / 2
             bounds.append(Solid(centre, np.array(pkg.size) / 2, i))
         kind = "carton" if pkg.kind == "carton" else "sack"
-        bags.append(BagTruth(i, pkg.template, pkg.T_world_obj, 0, 0, footprint, kind))
+        T_truth = pkg.T_world_obj
+        if kind == "carton":  # the template frame's origin: the centre of the box's bottom
+            T_truth = T_truth @ make_transform(np.eye(3), np.array([0.0, 0.0, -pkg.size[2] / 2]))
+        bags.append(BagTruth(i, pkg.template, T_truth, 0, 0, footprint, kind))
     _fill_see_through(canvas.depth, canvas.label, canvas.normal_cos)
 
     wrap = Canvas.empty(camera.height, camera.width)

@@ -56,12 +56,17 @@ NO_MARKS = TopMarks(0.0, np.zeros((0, 4)))
 
 
 class Solid(NamedTuple):
-    """A box in the world: pose of its centre frame, half sizes ``(3,)``, label, top marks."""
+    """A box in the world: pose of its centre frame, half sizes ``(3,)``, label, top marks,
+    and its top face's rounded edges: the top falls ``edge_drop`` at the very edge, linearly
+    over the last ``edge_width`` (0: sharp). A carton's cardboard edges are rounded: two
+    touching cartons seen from above meet in a dip ~20 mm deep (the real frame of issue #15)."""
 
     T_world_solid: np.ndarray
     half: np.ndarray
     label: int = NO_OBJECT
     marks: TopMarks = NO_MARKS
+    edge_drop: float = 0.0
+    edge_width: float = 0.0
 
 
 def _rays(K: CameraIntrinsics, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
@@ -156,10 +161,23 @@ def draw_solid(canvas: Canvas, K: CameraIntrinsics, T_camera_world: np.ndarray, 
     if len(us) == 0:
         return
     hit = raycast_box(T_cb, s.half, K, us, vs)
+    depth = hit.depth
+    if s.edge_drop > 0 and s.edge_width > 0:
+        depth = depth + _edge_fall(T_cb, s, K, hit)
     _write(
-        canvas, hit.vs * K.width + hit.us, hit.depth, hit.normal_cos, s.label,
+        canvas, hit.vs * K.width + hit.us, depth, hit.normal_cos, s.label,
         _marks_material(hit, s.marks),
     )  # fmt: skip
+
+
+def _edge_fall(T_cb: np.ndarray, s: Solid, K: CameraIntrinsics, hit: BoxHit) -> np.ndarray:
+    """``(N,)`` extra depth of the top-face hits where the rounded edges fall: the fall along
+    the box's z, seen along each pixel's ray (the top face's other hits: 0)."""
+    top = (hit.axis == 2) & (hit.side > 0)
+    edge = np.minimum(s.half[0] - np.abs(hit.p_box[:, 0]), s.half[1] - np.abs(hit.p_box[:, 1]))
+    fall = s.edge_drop * np.clip(1.0 - edge / s.edge_width, 0.0, 1.0) * top
+    d_box_z = np.abs(_rays(K, hit.us, hit.vs) @ T_cb[:3, 2])  # ray (z = 1) along the box's z
+    return fall / np.maximum(d_box_z, 1e-6)
 
 
 def solid_footprint(K: CameraIntrinsics, T_camera_world: np.ndarray, s: Solid) -> int:

@@ -78,8 +78,14 @@ def check_scene_units(points: np.ndarray, max_extent_m: float) -> None:
         )
 
 
-def preprocess(points: np.ndarray, cfg: PreprocessConfig | None = None) -> SceneSegmentation:
-    """Runs the pipeline on a camera-frame cloud ``(N, 3)`` in metres."""
+def preprocess(
+    points: np.ndarray,
+    cfg: PreprocessConfig | None = None,
+    plane: tuple[np.ndarray, float] | None = None,
+) -> SceneSegmentation:
+    """Runs the pipeline on a camera-frame cloud ``(N, 3)`` in metres. ``plane``: the
+    background plane ``(normal, offset)`` when the caller chose it (``locate``: the plane under
+    the packages, which need not be the largest in view); else RANSAC's dominant plane."""
     cfg = cfg or PreprocessConfig()
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -133,7 +139,12 @@ def preprocess(points: np.ndarray, cfg: PreprocessConfig | None = None) -> Scene
     plane = None
     if cfg.plane.enabled and len(pts) >= 3:
         pc = cfg.plane
-        plane = segment_plane(pts, pc.distance, pc.iterations, pc.seed, backend=pc.backend)
+        if plane is None:
+            plane = segment_plane(pts, pc.distance, pc.iterations, pc.seed, backend=pc.backend)
+        else:  # given: its inliers are the points within the distance
+            n, d = np.asarray(plane[0], np.float64), float(plane[1])
+            on = np.abs(pts @ n + d) <= pc.distance
+            plane = PlaneFit(n, d, on, float(on.mean()))
         labels[plane.inliers] = PLANE
         free &= ~plane.inliers
         if pc.remove_below:
