@@ -61,6 +61,26 @@ def test_locate_one_undeformed_bag_in_the_base_frame():
     assert {"confidence", "coverage", "free_space", "fill", "in_view"} <= set(out["bags"][0])
 
 
+def test_sacks_stand_on_the_pallet_deck_not_on_the_larger_floor():
+    """A pallet world scene (seed 6: one cement sack on a deck 0.13 m over a floor that fills
+    most of the view): the support is the deck, the plane with the sack on it, and the sack
+    is located; with the largest plane (the floor) as support the deck is an instance of
+    its own and the sack is lost in it."""
+    from bagreg.app.locate import LocateConfig
+
+    scene = render_scene(6, SceneConfig(kind="sacks", world="pallet"))
+    cloud = _cloud(scene)
+    template = scene.bags[0].template
+    res = locate(cloud, template, scene.T_base_camera)
+    assert len(res.bags) == 1
+    T_true = scene.T_base_world @ scene.bags[0].T_world_bag
+    assert np.linalg.norm(res.bags[0].T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.005
+    old = locate(cloud, template, scene.T_base_camera, LocateConfig(support="largest"))
+    assert not old.bags
+    with pytest.raises(BagregError, match="packages or largest"):
+        locate(cloud, template, scene.T_base_camera, LocateConfig(support="floor"))
+
+
 def test_locate_rejects_a_fit_sunk_into_the_pallet(monkeypatch):
     """A fit that puts the bag 6 cm into the pallet (FGR's coarse pose on scene 173 ended
     there, at 71% confidence) is rejected, whatever its other scores."""

@@ -49,6 +49,20 @@ def test_synthetic_scene_instances_in_height_order(rng):
     assert set(s.timings_ms) >= {"plane", "outliers", "cluster", "sample", "total"}
 
 
+def test_a_given_plane_replaces_the_dominant_one(rng):
+    """With ``given_plane`` the pipeline removes that plane (and what lies below it), not
+    RANSAC's largest: a box's top 0.25 m above the table, given as the plane, leaves the
+    table and the lower box below it and no instance."""
+    pts, sizes = _scene(rng)
+    s = preprocess(pts, PreprocessConfig(), given_plane=(np.array([0.0, 0.0, -1.0]), 1.25))
+    assert s.plane.offset == 1.25 and np.allclose(s.plane.normal, [0, 0, -1])
+    assert (s.labels == PLANE).sum() == pytest.approx(sizes[1], rel=0.1)  # the top box's top
+    assert not s.instances
+    # the table itself given: the same two boxes as RANSAC finds
+    t = preprocess(pts, PreprocessConfig(), given_plane=(np.array([0.0, 0.0, -1.0]), 1.5))
+    assert [round(i.height, 2) for i in t.instances] == [0.25, 0.10]
+
+
 def test_each_input_point_knows_the_point_it_became(rng):
     """``source``: through the non-finite points dropped, the crop box and the voxel grid,
     each input point maps to the processed point of its voxel (-1 where dropped)."""

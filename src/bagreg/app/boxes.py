@@ -207,6 +207,8 @@ class CartonsResult(NamedTuple):
             their checks said), so no other template is fitted to them.
         support: the support plane (camera frame).
         timing_ms: ``cartons_search`` and ``cartons_checks``.
+        depth_noise: the depth noise measured on the support plane, metres.
+        inlier_distance: the checks' inlier distance used (widened to that noise), metres.
     """
 
     bags: list
@@ -214,6 +216,8 @@ class CartonsResult(NamedTuple):
     claimed: np.ndarray
     support: SupportPlane
     timing_ms: dict[str, float]
+    depth_noise: float = 0.0
+    inlier_distance: float = 0.01
 
 
 def locate_cartons(
@@ -235,6 +239,11 @@ def locate_cartons(
     t0 = time.perf_counter()
     res = find_cartons(points, specs)
     t1 = time.perf_counter()
+    from bagreg.app.support import NOISE_INLIERS, plane_noise
+
+    # the checks' inlier distance widened to the depth noise seen on the support plane
+    noise = plane_noise(points, res.support.normal, res.support.offset)
+    limits = limits._replace(inlier_distance=max(limits.inlier_distance, NOISE_INLIERS * noise))
     bags, rejected = [], []
     claimed = np.zeros(len(points), dtype=bool)
     T_sc = inverse(res.support.T_camera_support())
@@ -267,4 +276,6 @@ def locate_cartons(
         )
     t2 = time.perf_counter()
     timing = {"cartons_search": (t1 - t0) * 1000.0, "cartons_checks": (t2 - t1) * 1000.0}
-    return CartonsResult(bags, rejected, claimed, res.support, timing)
+    return CartonsResult(
+        bags, rejected, claimed, res.support, timing, noise, limits.inlier_distance
+    )

@@ -237,7 +237,10 @@ def locate(
 
         sp = choose_support(sample, [float(np.ptp(tmpl.points[:, 2]))])
         support = (sp.normal, sp.offset)
-    seg = preprocess(sample, preprocess_cfg, plane=support)
+    seg = preprocess(sample, preprocess_cfg, given_plane=support)
+    settings = {}
+    if seg.plane is not None:
+        cfg, settings = _noise_settings(cfg, sample, seg.plane.normal, seg.plane.offset)
     timing = {f"preprocess_{k}": v for k, v in seg.timings_ms.items()}
     warnings += seg.warnings
     if seg.plane is None:
@@ -273,4 +276,24 @@ def locate(
     timing["register_final"] = (fits.t_final - fits.t_coarse) * 1000.0  # sack fits and checks
     timing["register"] = (t2 - t1) * 1000.0
     timing["total"] = (time.perf_counter() - t0) * 1000.0
-    return LocateResult(frame, bags, rejected, timing, warnings)
+    return LocateResult(frame, bags, rejected, timing, warnings, settings)
+
+
+def _noise_settings(
+    cfg: LocateConfig, sample: np.ndarray, normal: np.ndarray, offset: float
+) -> tuple[LocateConfig, dict]:
+    """``cfg`` with the inlier distance of its checks widened to ``NOISE_INLIERS`` times the
+    depth noise measured on the support plane (never below the configured one), and the
+    settings echoed in the result: the support plane, the noise and the distance used."""
+    from dataclasses import replace
+
+    from bagreg.app.support import NOISE_INLIERS, plane_noise
+
+    noise = plane_noise(sample, normal, offset)
+    used = max(cfg.inlier_distance, NOISE_INLIERS * noise)
+    settings = {
+        "support_plane": {"normal_camera": np.asarray(normal).tolist(), "offset_camera": offset},
+        "depth_noise_m": noise,
+        "inlier_distance_m": used,
+    }
+    return replace(cfg, inlier_distance=used), settings

@@ -125,6 +125,8 @@ def locate_packages(
             "offset_camera": sp.offset,
             "candidates_offset_score": [list(c) for c in sp.candidates],
         }
+        settings["depth_noise_m"] = res.depth_noise
+        settings["inlier_distance_m"] = res.inlier_distance
     single = replace(cfg, roi=None) if hasattr(cfg, "roi") else cfg
     for s in (s for s in specs if s.kind != "box"):
         if len(cand) < 3:
@@ -134,6 +136,8 @@ def locate_packages(
         bags += r.bags
         rejected += r.rejected
         warnings += r.warnings
+        if r.settings:  # its own support plane, noise and inlier distance
+            settings.setdefault("per_template", {})[s.name] = r.settings
         for k, v in r.timing_ms.items():
             timing[f"{s.name}:{k}"] = v
     if len(specs) > 1:

@@ -36,9 +36,15 @@ MAX_TILT_DEG = 6.0
 #: 5 cm apart in height stay apart (at 6 degrees the 0.40 x 0.30 x 0.20 carton's band took
 #: in the 0.25 m tops of the larger ones on the synthetic pallets, and 3 of 260 were lost)
 LEAN_BAND_DEG = 3.0
+#: a plane is flat enough to stand on when its points' spread (``plane_noise``) is at most
+#: this many times the flattest plane's in view, plus this (metres: the 1 mm depth steps)
+FLAT_RATIO, FLAT_SLACK = 2.0, 0.002
 #: planes whose support score is at least this fraction of the best one's are all supports;
-#: the highest of them is chosen (a deck with cartons on it, not the floor under the pallet)
-TIE_FRACTION = 0.5
+#: the highest of them is chosen (a deck with packages on it, not the floor under the pallet).
+#: Low, because a deck 0.10-0.15 m high over the floor makes the floor score as a support
+#: for packages of that height: with one or two sacks on a deck, the deck scored 0.2-0.4 of
+#: the floor (pallet world, seeds 1, 2, 5, 6; at 0.5 the floor was chosen there)
+TIE_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -135,6 +141,25 @@ class SupportPlane(NamedTuple):
         return make_transform(np.stack([x, np.cross(n, x), n], axis=1), -self.offset * n)
 
 
+#: the checks' inlier distance is at least this many times the depth noise measured on the
+#: support plane (a 2.5-sigma band holds 99% of a Gaussian's points): a stereo camera 2.5 m
+#: up has sigma ~7 mm, and a fixed 10 mm band would take half of a well-fitted package's
+#: points for outliers
+NOISE_INLIERS = 2.5
+
+
+def plane_noise(points: np.ndarray, normal: np.ndarray, offset: float) -> float:
+    """The depth noise (metres, a robust standard deviation: 1.4826 x the median absolute
+    deviation) of the points ``(N, 3)`` within ``3 * PLANE_DISTANCE`` of the plane; 0 when
+    fewer than 100 lie there."""
+    stride = max(1, len(points) // PLANE_POINTS)
+    r = points[::stride] @ normal + offset
+    r = r[np.abs(r) <= 3 * PLANE_DISTANCE]
+    if len(r) < 100:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(r - np.median(r))))
+
+
 def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray, float]]:
     """``(normal, offset)`` of each plane parallel to the dominant one holding at least
     ``MIN_PLANE_FRACTION`` of ``points`` ``(N, 3)`` (camera frame), nearest the camera first."""
@@ -181,12 +206,24 @@ def choose_support(points: np.ndarray, heights: list[float], seed: int = 0) -> S
         for top in heights:
             on |= np.abs(h - top) <= top_band(top)
         scores.append(float(on.mean()))
+    # only flat planes can be supports: a layer of sacks' crowns is a peak of the height
+    # histogram too, but a bumpy one (its spread several times the floor's or deck's)
+    spread = [plane_noise(sub, n, d) for n, d in planes]
+    flattest = min(spread)
+    for k, sp in enumerate(spread):
+        if sp > FLAT_RATIO * flattest + FLAT_SLACK:
+            scores[k] = -1.0
     cands = [(d, s) for (_, d), s in zip(planes, scores, strict=True)]
     best = max(scores)
-    if best <= 0.0:  # nothing at a template's height: the highest plane with points above it
-        above = [float((sub @ n + d > 2 * PLANE_DISTANCE).mean()) for n, d in planes]
-        j = next((k for k, a in enumerate(above) if a >= MIN_PLANE_FRACTION), len(planes) - 1)
+    if best <= 0.0:  # nothing at a template's height: the highest flat plane with points above
+        above = [
+            float((sub @ n + d > 2 * PLANE_DISTANCE).mean()) if scores[k] >= 0 else 0.0
+            for k, (n, d) in enumerate(planes)
+        ]
+        j = next((k for k, a in enumerate(above) if a >= MIN_PLANE_FRACTION), None)
+        if j is None:
+            j = int(np.argmin(spread))
     else:  # planes are nearest the camera first: the first that is nearly as good
         j = next(k for k, s in enumerate(scores) if s >= TIE_FRACTION * best)
     n, d = planes[j]
-    return SupportPlane(n, d, scores[j], cands)
+    return SupportPlane(n, d, max(scores[j], 0.0), cands)

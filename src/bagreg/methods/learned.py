@@ -12,6 +12,7 @@ import numpy as np
 
 from bagreg.errors import BagregError
 from bagreg.methods.base import Alignment, RegistrationMethod
+from bagreg.models.precision import use_bf16
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
 
@@ -50,7 +51,8 @@ class LearnedMethod(RegistrationMethod):
             on validation, else the method's own default (DCDNet-Att 6, PointNetLK/FMR 10,
             DCP/DeepGMR 1).
         device: ``cpu`` or ``cuda``.
-        bf16: bfloat16 autocast (AMX on CPU).
+        bf16: bfloat16 autocast where it is fast (CUDA; a CPU with AMX or AVX512-BF16:
+            ``models.precision``), fp32 elsewhere.
         seed: seed of the point sampling.
     """
 
@@ -120,7 +122,8 @@ class LearnedMethod(RegistrationMethod):
         src_n, tmpl_n = (src - centre) / scale, (template - centre) / scale
         src_n = src_n[sample_indices(src_n, n, self.seed)]
         tmpl_n = tmpl_n[sample_indices(tmpl_n, n, self.seed + 1)]
-        with torch.no_grad(), torch.autocast(self.device, dtype=torch.bfloat16, enabled=self.bf16):
+        bf16 = use_bf16(self.device, self.bf16)
+        with torch.no_grad(), torch.autocast(self.device, dtype=torch.bfloat16, enabled=bf16):
             out = model(
                 torch.from_numpy(src_n).float()[None].to(self.device),
                 torch.from_numpy(tmpl_n).float()[None].to(self.device),

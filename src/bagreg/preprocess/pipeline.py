@@ -81,9 +81,9 @@ def check_scene_units(points: np.ndarray, max_extent_m: float) -> None:
 def preprocess(
     points: np.ndarray,
     cfg: PreprocessConfig | None = None,
-    plane: tuple[np.ndarray, float] | None = None,
+    given_plane: tuple[np.ndarray, float] | None = None,
 ) -> SceneSegmentation:
-    """Runs the pipeline on a camera-frame cloud ``(N, 3)`` in metres. ``plane``: the
+    """Runs the pipeline on a camera-frame cloud ``(N, 3)`` in metres. ``given_plane``: the
     background plane ``(normal, offset)`` when the caller chose it (``locate``: the plane under
     the packages, which need not be the largest in view); else RANSAC's dominant plane."""
     cfg = cfg or PreprocessConfig()
@@ -139,10 +139,10 @@ def preprocess(
     plane = None
     if cfg.plane.enabled and len(pts) >= 3:
         pc = cfg.plane
-        if plane is None:
+        if given_plane is None:
             plane = segment_plane(pts, pc.distance, pc.iterations, pc.seed, backend=pc.backend)
         else:  # given: its inliers are the points within the distance
-            n, d = np.asarray(plane[0], np.float64), float(plane[1])
+            n, d = np.asarray(given_plane[0], np.float64), float(given_plane[1])
             on = np.abs(pts @ n + d) <= pc.distance
             plane = PlaneFit(n, d, on, float(on.mean()))
         labels[plane.inliers] = PLANE

@@ -89,7 +89,8 @@ class TrainConfig:
     #: with init_weights of another architecture of the same network: load the tensors whose
     #: names and shapes match, leave the others at their fresh values (listed in the log)
     init_partial: bool = False
-    #: bf16 autocast on CPU (AMX); fp32 when false
+    #: bf16 autocast where it is fast (CUDA; a CPU with AMX or AVX512-BF16: models.precision);
+    #: fp32 when false or where it would be emulated
     bf16: bool = True
     #: torch threads per process (0: leave torch's default)
     threads: int = 0

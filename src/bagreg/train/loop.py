@@ -29,6 +29,7 @@ from bagreg.data.protocols import RegistrationPair, get_protocol, test_pair
 from bagreg.errors import BagregError
 from bagreg.models.dcdnet import count_parameters
 from bagreg.models.losses import LossTerms, aligned_source, dcdnet_loss
+from bagreg.models.precision import use_bf16
 from bagreg.models.weights import atomic_save, export_weights, load_weights, safe_load
 from bagreg.models.zoo import build_model, config_from_dict
 from bagreg.provenance import environment
@@ -188,7 +189,9 @@ def train(
         print(
             f"bagreg train: {cfg.name}: {count_parameters(model):,} parameters, "
             f"{len(dataset)} training shapes, {batches_per_epoch} batches of "
-            f"{cfg.optim.batch_size} per epoch, {world} process(es), device {dev}"
+            f"{cfg.optim.batch_size} per epoch, {world} process(es), device {dev}, "
+            f"{'bf16' if use_bf16(dev.type, cfg.bf16) else 'fp32'}"
+            + (" (bf16 would be emulated here)" if cfg.bf16 and not use_bf16(dev.type) else "")
         )
 
     env = environment()  # once: the code this process runs, not the checkout at save time
@@ -385,7 +388,7 @@ def _train_step(
     )
     wants_aligned = cfg.model_type == "dcdnet" and cfg.loss.feature_weight > 0
     aligned = aligned_source(src, T_gt) if wants_aligned else None
-    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=cfg.bf16):
+    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=use_bf16(dev.type, cfg.bf16)):
         out = net(src, tmpl, iterations=cfg.train_iterations, aligned_source=aligned)
         terms = dcdnet_loss(out, src, tmpl, T_gt, cfg.loss)
     opt.zero_grad(set_to_none=True)

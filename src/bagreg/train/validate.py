@@ -12,6 +12,7 @@ from torch import nn
 
 from bagreg.data.protocols import RegistrationPair
 from bagreg.geometry.metrics import MetricSummary, pair_metrics, summarize
+from bagreg.models.precision import use_bf16
 
 
 @torch.no_grad()
@@ -33,7 +34,7 @@ def evaluate_pairs(
         pairs = [pair_at(i) for i in range(start, min(n, start + batch_size))]
         src = torch.from_numpy(np.stack([p.source for p in pairs])).to(device)
         tmpl = torch.from_numpy(np.stack([p.template for p in pairs])).to(device)
-        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=use_bf16(device.type, bf16)):
             out = model(src, tmpl, iterations=iterations)
         for it, T in enumerate(out.transforms):
             Tn = T.double().cpu().numpy()
