@@ -456,12 +456,19 @@ def locate_cmd(
         Path | None,
         typer.Option(help="T_base_flange of the frame, for an eye-in-hand --hand-eye file."),
     ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="A cell's settings (YAML): locate and preprocess sections "
+            "(docs/usage.md); flags given on the command line win."
+        ),
+    ] = None,
 ) -> None:
     """Find the bags in a camera frame; poses (base frame with --hand-eye) and grasps.
 
     SCENE may be a ROS recording (.bag, .mcap, a ROS 2 bag folder); with --all, every
     message of the topic is located and --json prints {"frames": [result, ...]}."""
-    from bagreg.app.locate import LocateConfig, locate
+    from bagreg.app.locate import locate
     from bagreg.io.poses import POSE_FORMATS, read_hand_eye, read_robot_pose
     from bagreg.io.rosbag import read_scene_frames
 
@@ -477,20 +484,32 @@ def locate_cmd(
         raise BagregError("--flange-pose goes with an eye-in-hand --hand-eye file")
     T_bf = read_robot_pose(flange_pose) if flange_pose is not None else None
     T_bc = read_hand_eye(hand_eye, T_bf) if hand_eye is not None else None
+    from bagreg.app.config import load_cell_config
     from bagreg.app.support import parse_roi
 
-    cfg = LocateConfig(
-        method=method,
-        weights=None if weights is None else str(weights),
-        tool_yaw_deg=tool_yaw,
-        roi=None if roi is None else tuple(v for v in parse_roi(roi).as_list() if v is not None),
-    )
+    flags = {
+        k: v
+        for k, v, default in (
+            ("method", method, "icp"),
+            ("weights", None if weights is None else str(weights), None),
+            ("tool_yaw_deg", tool_yaw, 0.0),
+            ("roi", None if roi is None else parse_roi(roi).as_list(), None),
+        )
+        if v != default  # given on the command line: over the file's
+    }
+    if flags.get("roi") is not None:  # an unbounded z is left out
+        flags["roi"] = [v for v in flags["roi"] if v is not None]
+    cfg, pre_cfg = load_cell_config(None if config is None else str(config), flags)
+    if cfg.roi is not None:
+        parse_roi(",".join(str(v) for v in cfg.roi))  # the file's ROI checked as the flag's
     bodies = []
     with json_output(as_json, quiet_open3d=True):  # stdout: the JSON alone
         frames = read_scene_frames(scene, intrinsics, topic, frame, every)
         for i, f in enumerate(frames):
-            res = locate(f.cloud.points, template, T_bc, cfg)
+            res = locate(f.cloud.points, template, T_bc, cfg, pre_cfg)
             body = res.to_json(pose_format)
+            if config is not None:
+                body["settings"]["config"] = config.name
             if f.source is not None:
                 body["input"] = f.source
             bodies.append(body)

@@ -418,3 +418,13 @@ def test_an_empty_frame_is_refused_with_a_box_template():
 
     with pytest.raises(BagregError, match="finite point"):
         locate(np.zeros((0, 3)), "box:0.4x0.3x0.2")
+
+
+def test_a_template_larger_than_the_whole_frame_is_refused(rng):
+    """A 5 m carton in a frame 1 m across: wrong template or units, said at once (CLI exit 2)."""
+    g = np.mgrid[-0.5:0.5:0.01, -0.4:0.4:0.01].reshape(2, -1).T
+    floor = np.c_[g, 1.5 + rng.normal(0, 0.001, len(g))]
+    for template in ("box:5x5x1", "cement_25kg,box:4x3x1"):
+        with pytest.raises(BagregError, match="larger than the whole frame"):
+            locate(floor, template)
+    assert locate(floor, "box:0.4x0.3x0.2").bags == []  # a carton that fits: searched

@@ -109,6 +109,15 @@ def test_locate_ply_and_depth_png(server, scene_files):
     )
     assert r.status_code == 200, r.text
     assert r.json()["frame"] == "camera" and len(r.json()["bags"]) == 1
+    # a mixed-pallet call: sizes as well as names; the sack reported with its own template
+    r = httpx.post(
+        f"{server}/v1/locate",
+        params={"template": "cement_25kg,box:0.4x0.3x0.2", "hand_eye": "cell1"},
+        content=body,
+        timeout=60,
+    )
+    assert r.status_code == 200, r.text
+    assert [b["template"] for b in r.json()["bags"]] == ["cement_25kg"]
 
 
 def test_register_json(server):
@@ -132,6 +141,8 @@ def test_register_json(server):
         "too_big",
         "wrong_type",
         "unknown_template",
+        "template_file",
+        "bad_box",
         "unknown_format",
         "missing_template",
         "bad_json",
@@ -163,6 +174,12 @@ def test_error_paths(server, scene_files, case):
     elif case == "unknown_template":
         kw.update(content=ply, params={"template": "potatoes"})
         expect = 404
+    elif case == "template_file":  # the service never reads a path of its own disk
+        kw.update(content=ply, params={"template": "cement_25kg,/etc/passwd"})
+        expect = 404
+    elif case == "bad_box":
+        kw.update(content=ply, params={"template": "box:0x0.3x0.2"})
+        expect = 400
     elif case == "unknown_format":
         kw.update(content=ply, params={"template": "cement_25kg", "format": "obj"})
         expect = 415

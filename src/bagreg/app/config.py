@@ -92,3 +92,52 @@ class LocateConfig:
     #: region of interest ``(xmin, xmax, ymin, ymax[, zmin, zmax])``, metres, in the result's
     #: frame (the base frame with a hand-eye): only its points are candidates (``app.mixed``)
     roi: tuple[float, ...] | None = None
+
+
+def _merged(base: dict, over: dict) -> dict:
+    """``base`` with ``over``'s keys on top, mappings merged key by key."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merged(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
+
+
+def load_cell_config(
+    path: str | None, overrides: dict | None = None
+) -> tuple[LocateConfig, PreprocessConfig]:
+    """A cell's ``locate --config FILE``: a YAML mapping with a ``locate`` section
+    (``LocateConfig``'s keys) and a ``preprocess`` section (``PreprocessConfig``'s, on top of
+    ``BAG_CELL``), both optional and type-checked; ``overrides`` (the command-line flags that
+    were given) go on top of the file's ``locate`` keys."""
+    from pathlib import Path
+
+    import yaml
+
+    from bagreg.config import from_dict, to_dict
+    from bagreg.errors import ConfigError
+
+    data: dict = {}
+    where = "locate --config"
+    if path is not None:
+        p = Path(path)
+        where = p.name
+        try:
+            data = yaml.safe_load(p.read_text()) or {}
+        except OSError as e:
+            raise ConfigError(f"{p}: cannot read the config ({e.strerror})") from None
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{p}: not valid YAML ({e})") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{p}: the config must be a mapping with locate/preprocess sections")
+        unknown = set(data) - {"locate", "preprocess"}
+        if unknown:
+            raise ConfigError(
+                f"{p}: unknown section(s) {', '.join(sorted(unknown))}; valid: locate, preprocess"
+            )
+    for key in ("locate", "preprocess"):
+        if not isinstance(data.get(key) or {}, dict):
+            raise ConfigError(f"{where}: {key} must be a mapping of keys to values")
+    loc = {**(data.get("locate") or {}), **(overrides or {})}
+    cfg = from_dict(LocateConfig, loc, f"{where}: locate")
+    pre = _merged(to_dict(BAG_CELL), data.get("preprocess") or {})
+    return cfg, from_dict(PreprocessConfig, pre, f"{where}: preprocess")

@@ -219,6 +219,7 @@ def locate(
     from bagreg.app.templates import parse_templates
 
     specs = parse_templates(template)
+    _check_sizes(points, specs)
     if len(specs) > 1 or specs[0].kind == "box" or cfg.roi is not None:
         from bagreg.app.mixed import locate_packages  # cartons, mixed pallets, an ROI
         from bagreg.app.support import Roi
@@ -277,6 +278,25 @@ def locate(
     timing["register"] = (t2 - t1) * 1000.0
     timing["total"] = (time.perf_counter() - t0) * 1000.0
     return LocateResult(frame, bags, rejected, timing, warnings, settings)
+
+
+def _check_sizes(points: np.ndarray, specs: list) -> None:
+    """A template larger than everything the frame shows (its shorter side longer than the
+    frame's widest extent) is a wrong template or wrong units: refused, not searched for."""
+    pts = np.asarray(points, np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        return  # the paths refuse the shape with their own message
+    pts = pts[:: max(1, len(pts) // 20000)]
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) < 3:
+        return
+    extent = float(np.ptp(pts[:, :2], axis=0).max())
+    for s in specs:
+        if min(s.length, s.width) > extent:
+            raise BagregError(
+                f"template {s.name} ({s.length:g} x {s.width:g} m) is larger than the whole "
+                f"frame ({extent:.2f} m across): check the template and its units (metres)"
+            )
 
 
 def _noise_settings(

@@ -1,5 +1,6 @@
-"""Synthetic top-down depth frames of touching cartons on a pallet (ray cast, RealSense-like),
-the fixed test and benchmark pallet of the carton search (`bagreg.app.footprints`); the
+"""Synthetic top-down depth frames of touching cartons on a pallet (RealSense-like), the fixed
+test and benchmark pallet of the carton search (`bagreg.app.footprints`): a fixed layout and a
+simple noise model, drawn with the scene renderer's ray-cast boxes (`bagreg.data.world`); the
 general scene renderer with sensor models is `bagreg.data.scenes` (`--kind cartons`).
 
 What a real frame of issue #15 showed, reproduced: cartons of two sizes touching with 0-10 mm
@@ -15,7 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bagreg.geometry import make_transform
+from bagreg.data.world import NO_MARKS, Canvas, Solid, draw_plane, draw_solid
+from bagreg.geometry import inverse, make_transform
 from bagreg.io.depth import CameraIntrinsics
 
 #: a RealSense D435-class depth camera at 640x480
@@ -74,36 +76,14 @@ def layout(rng: np.random.Generator, yaw_jitter_deg: float = 3.0) -> list[Carton
     return out
 
 
-def _hit(o: np.ndarray, d: np.ndarray, c: Carton) -> np.ndarray:
-    """``(N,)`` ray parameters of rays ``o + t d`` ``(N, 3)`` at a carton (inf where missed)."""
-    # only rays passing near the carton are cast (the frame's rays are nearly vertical)
-    zmid = c.z + c.height / 2
-    s = (zmid - o[:, 2]) / d[:, 2]
-    drift = 0.5 * c.height * np.hypot(d[:, 0], d[:, 1]) / np.abs(d[:, 2])
-    near = np.hypot(o[:, 0] + s * d[:, 0] - c.x, o[:, 1] + s * d[:, 1] - c.y)
-    near = np.flatnonzero(near <= 0.5 * np.hypot(c.length, c.width) + drift + 1e-3)
-    t = np.full(len(d), np.inf)
-    t[near] = _hit_near(o[near], d[near], c)
-    return t
-
-
-def _hit_near(o: np.ndarray, d: np.ndarray, c: Carton) -> np.ndarray:
-    cs, sn = np.cos(-c.yaw), np.sin(-c.yaw)
-    R = np.array([[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]])
-    ob = (o - [c.x, c.y, c.z]) @ R.T
-    db = d @ R.T
-    lo = np.array([-c.length / 2, -c.width / 2, 0.0])
-    hi = np.array([c.length / 2, c.width / 2, c.height])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1, t2 = (lo - ob) / db, (hi - ob) / db
-    tmin, tmax = np.minimum(t1, t2), np.maximum(t1, t2)
-    t_in, t_out = np.nanmax(tmin, axis=1), np.nanmin(tmax, axis=1)
-    hit = (t_out >= t_in) & (t_in > 0)
-    on_top = hit & (np.nanargmax(tmin, axis=1) == 2)
-    p = ob + t_in[:, None] * db
-    edge = np.minimum(c.length / 2 - np.abs(p[:, 0]), c.width / 2 - np.abs(p[:, 1]))
-    drop = EDGE_DROP * np.clip(1 - edge / EDGE_WIDTH, 0, 1) * on_top
-    return np.where(hit, t_in + drop / np.maximum(np.abs(d[:, 2]), 1e-6), np.inf)
+def _solid(c: Carton, label: int) -> Solid:
+    """The carton (or obstacle) as the world's ray-cast box, its top's edges rounded."""
+    R = np.array(
+        [[np.cos(c.yaw), -np.sin(c.yaw), 0.0], [np.sin(c.yaw), np.cos(c.yaw), 0.0], [0, 0, 1.0]]
+    )
+    centre = np.array([c.x, c.y, c.z + c.height / 2])
+    half = np.array([c.length, c.width, c.height]) / 2
+    return Solid(make_transform(R, centre), half, label, NO_MARKS, EDGE_DROP, EDGE_WIDTH)
 
 
 def render(
@@ -135,16 +115,12 @@ def render(
     pos = target - z_axis * ((2.3 - DECK_HEIGHT) / -z_axis[2])
     T_base_camera = make_transform(R, pos)
     K = INTRINSICS
-    u, v = np.meshgrid(np.arange(K.width), np.arange(K.height))
-    d_cam = np.stack([(u - K.cx) / K.fx, (v - K.cy) / K.fy, np.ones_like(u, float)], -1).reshape(
-        -1, 3
-    )
-    d = d_cam @ R.T
-    o = np.broadcast_to(pos, d.shape)
-    t = np.where(d[:, 2] < 0, -pos[2] / d[:, 2], np.inf)  # the floor
-    for c in [*obstacles, *cartons]:
-        t = np.minimum(t, _hit(o, d, c))
-    z = t * 1.0  # camera z of the hit: d_cam has z = 1
+    canvas = Canvas.empty(K.height, K.width)
+    draw_plane(canvas, K, T_base_camera, 0.0)  # the floor
+    T_camera_base = inverse(T_base_camera)
+    for i, c in enumerate([*obstacles, *cartons]):
+        draw_solid(canvas, K, T_camera_base, _solid(c, i - len(obstacles)))
+    z = canvas.depth.ravel()  # camera z of the nearest hit (inf: nothing)
     z = np.round((z + rng.normal(0.0, noise, z.shape)) * 1000.0) / 1000.0
     z[rng.random(z.shape) < invalid] = np.nan
     z[~np.isfinite(z)] = np.nan

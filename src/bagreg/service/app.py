@@ -458,12 +458,24 @@ def check_locate_query(q: LocateQuery, hand_eyes: dict[str, np.ndarray]) -> None
             "bad_pose_format",
             f"pose_format {q.pose_format!r}: choose one of {', '.join(POSE_FORMATS)}",
         )
-    if q.template not in TEMPLATES:
-        raise ApiError(
-            404,
-            "unknown_template",
-            f"unknown template {q.template!r}; GET /v1/templates lists them",
-        )
+    for item in q.template.split(","):  # names, box:/sack: sizes; never a server file
+        item = item.strip()
+        if item in TEMPLATES:
+            continue
+        if not item.startswith(("box:", "sack:")):
+            raise ApiError(
+                404,
+                "unknown_template",
+                f"unknown template {item!r}; GET /v1/templates lists them, or give "
+                "box:LxWxH / sack:LxWxH (metres), comma-separated for a mixed pallet",
+            )
+        from bagreg.app.templates import parse_templates
+        from bagreg.errors import ConfigError
+
+        try:
+            parse_templates(item)
+        except ConfigError as e:
+            raise ApiError(400, "bad_template", str(e)) from None
     if q.hand_eye is not None and q.hand_eye not in hand_eyes:
         raise ApiError(
             404,
