@@ -31,3 +31,13 @@ def test_roi_mask_in_the_base_frame():
     roi = Roi(0.0, 1.0, -1.0, 1.0, 0.0, 1.0)  # base z 0.1, 0.1, 1.5
     np.testing.assert_array_equal(roi_mask(cam, roi, T_base_camera), [True, False, False])
     assert roi_mask(cam, None, T_base_camera).all()
+
+
+def test_a_frame_without_a_plane_is_refused_in_one_line(rng):
+    from bagreg.app.locate import locate
+    from bagreg.errors import BagregError
+
+    cloud = rng.uniform([-1, -1, 1], [1, 1, 3], (50000, 3))  # no surface to stand on
+    for template in ("cement_25kg", "box:0.4x0.3x0.2"):
+        with pytest.raises(BagregError, match="no plane to stand on"):
+            locate(cloud, template)

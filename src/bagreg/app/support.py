@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bagreg.errors import ConfigError
+from bagreg.errors import BagregError, ConfigError
 from bagreg.geometry import make_transform
 from bagreg.preprocess.plane import fit_plane_lsq, segment_plane
 
@@ -197,6 +197,11 @@ def choose_support(points: np.ndarray, heights: list[float], seed: int = 0) -> S
     own bottom), among the planes parallel to the dominant one in ``points`` (camera frame,
     the ROI's points when one is set)."""
     planes = parallel_planes(points, seed)
+    if not planes:
+        raise BagregError(
+            "the frame shows no plane to stand on (no flat surface holds 1% of its points): "
+            "locate needs the pallet deck, a lower layer or the conveyor in view"
+        )
     stride = max(1, len(points) // PLANE_POINTS)
     sub = points[::stride]
     scores = []
