@@ -95,7 +95,9 @@ def find_cartons(
     T_cs = support.T_camera_support()
     T_sc = inverse(T_cs)
     pts_s = points @ T_sc[:3, :3].T + T_sc[:3, 3]
-    res = search(pts_s, fps)
+    from bagreg.app.support import plane_noise
+
+    res = search(pts_s, fps, noise=plane_noise(points, support.normal, support.offset))
     found = []
     for c in res.found:
         fp = fps[c.template]

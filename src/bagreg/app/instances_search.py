@@ -18,7 +18,6 @@ from bagreg.app.footprints import (
     CORE_MARGIN,
     DIP,
     FILL_WEIGHT,
-    MIN_SCORE,
     MIN_VALID,
     OVERLAP_SHRINK,
     SEEN_RADIUS,
@@ -33,6 +32,14 @@ from bagreg.app.footprints import (
 )
 from bagreg.app.support import top_band
 
+#: a refined candidate is re-scored on the cells within this of its own top plane (metres),
+#: or ``NOISE_BAND`` times the frame's depth noise where that is more, and kept when it scores
+#: at least ``MIN_OWN_SCORE``: chosen on the scene renderer's cartons (seeds 0-19, both
+#: sensors; measured with a variant that also turned each carton to its best-scoring yaw),
+#: where the right ones scored p5 0.20-0.31 (median 0.5) and 7 of the 12 wrong ones
+#: 0.11-0.19. (That yaw was not kept: coarser than the refinement's, 15-23 of the test
+#: pallet's 260 cartons over 2 deg against 4.)
+OWN_BAND, NOISE_BAND, MIN_OWN_SCORE = 0.015, 2.5, 0.2
 #: a top region whose area is within this range of a footprint's is that footprint's carton
 #: alone (its rounded edges and labels make it a little smaller than the footprint)
 REGION_AREA = (0.6, 1.1)
@@ -281,6 +288,15 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     return best(coarse + np.radians(np.arange(-1.0, 1.05, 0.1)))
 
 
+def _own_top(cand: Candidate, hm: HeightMap, dips: np.ndarray, band: float) -> np.ndarray:
+    """``(R, C)`` bool: cells within ``band`` of ``cand``'s top plane and not in a dip."""
+    i, j = np.indices(hm.height.shape)
+    xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    with np.errstate(invalid="ignore"):
+        near = np.abs(hm.height.ravel() - cand.top_height(xy)) <= band
+    return near.reshape(hm.height.shape) & ~dips
+
+
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
     """``cand`` with its top's plane (``z_top`` over its centre, ``slope``) fitted by least
     squares to top cells ``xy`` ``(K, 2)``, ``z`` ``(K,)``, then again on those within ``DIP``
@@ -315,10 +331,15 @@ def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, n
 
 
 def search(
-    points_support: np.ndarray, footprints: list[Footprint], cell: float = CELL, workers: int = 2
+    points_support: np.ndarray,
+    footprints: list[Footprint],
+    cell: float = CELL,
+    workers: int = 2,
+    noise: float = 0.0,
 ) -> SearchResult:
     """The cartons of ``footprints`` among support-frame points ``(N, 3)`` (z: height over
-    the support plane; only points above it matter), best first."""
+    the support plane; only points above it matter), best first. ``noise``: the frame's depth
+    noise (metres, ``support.plane_noise``), which widens the refined top's band."""
     # the support plane itself stays in the map: beside a carton it is a drop (an edge)
     pts = points_support[points_support[:, 2] > -BELOW_SUPPORT]
     if len(pts) < 3:
@@ -365,14 +386,18 @@ def search(
         fp = footprints[t]
         c = Candidate(t, float(x), float(y), float(yaw), float(k * fp.height), k, float(s))
         m, cells = tops[t, k]
-        edge = half_seen - m  # see ``score_maps``
         if (t, k) not in regions:
             regions[t, k] = ndimage.label(m)[0]
         c = refine(c, fp, hm, grad, cells, regions[t, k])
         # the refined pose must still look like a carton (a footprint turned a quarter off,
         # refined onto a carton's top, does not)
-        fine = score_at(c, fp, hm, m, edge)
-        if fine < MIN_SCORE:
+        # re-scored against its own top: the cells within ``own_band`` of its fitted top
+        # plane (a band around the template's height also holds a stereo camera's fattened
+        # edges and a rounded edge's fall, 1-2 cm lower, so the strips outside a carton's
+        # sides look like top and its true pose scores ~0)
+        own = _own_top(c, hm, dips, max(OWN_BAND, NOISE_BAND * noise))
+        fine = score_at(c, fp, hm, own, half_seen - own)
+        if fine < MIN_OWN_SCORE:
             continue
         c = c._replace(score=fine)
         if any(
