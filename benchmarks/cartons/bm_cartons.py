@@ -7,7 +7,8 @@ For each seed: 13 cartons (11 of 0.40 x 0.30 x 0.20 m, 2 of 0.60 x 0.40 x 0.25 m
 with 0-10 mm gaps, yaw jitter +-3 deg, on a deck 0.14 m above a floor that fills the view, a
 machine frame at a corner, a camera 2.3 m above the floor tilted 8 deg, depth noise 3 mm in
 1 mm steps, 9% invalid pixels. The search runs on the pallet's ROI; with ``--locate`` the whole
-``locate`` (both templates, ``--roi``) is timed instead. Writes ``summary.json`` with the
+``locate`` (both templates, ``--roi``) is timed instead, from the frame's 16-bit depth PNG
+(decoding included), with its stages. Writes ``summary.json`` with the
 machine's load: other jobs on the two cores inflate every time (``cpu_ms`` is the process's
 CPU time, less inflated by them).
 """
@@ -66,23 +67,33 @@ def run(seed: int, use_locate: bool) -> dict:
 
     scene = render(seed)
     pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    w0, c0 = time.perf_counter(), time.process_time()
-    if use_locate:
-        from bagreg.app.locate import LocateConfig, locate
+    stages: dict[str, float] = {}
+    if use_locate:  # from the 640x480 16-bit depth PNG a camera driver writes, decoding included
+        import tempfile
 
-        cfg = LocateConfig(roi=tuple(parse_roi(ROI).as_list()[:4]))
-        res = locate(pts, SPECS, scene.T_base_camera, cfg)
+        from bagreg.app.locate import LocateConfig, locate
+        from bagreg.io.depth import read_depth_image, write_depth_png
+
+        with tempfile.TemporaryDirectory() as tmp:
+            png = Path(tmp) / "frame.png"
+            write_depth_png(png, scene.depth)
+            w0, c0 = time.perf_counter(), time.process_time()
+            pts = read_depth_image(png, scene.intrinsics).points
+            stages["decode"] = (time.perf_counter() - w0) * 1000.0
+            cfg = LocateConfig(roi=tuple(parse_roi(ROI).as_list()[:4]))
+            res = locate(pts, SPECS, scene.T_base_camera, cfg)
+        stages.update(res.timing_ms)
         poses = [(b.template, b.T_frame_bag) for b in res.bags]
     else:
+        w0, c0 = time.perf_counter(), time.process_time()
         pts = pts[np.isfinite(pts).all(axis=1)]
         pts = pts[roi_mask(pts, parse_roi(ROI), scene.T_base_camera)]
         specs = parse_templates(SPECS)
         found = find_cartons(pts, specs).cartons
         poses = [(specs[f.spec].name, scene.T_base_camera @ f.T_camera_bag) for f in found]
     wall, cpu = (time.perf_counter() - w0) * 1000.0, (time.process_time() - c0) * 1000.0
-    return {"seed": seed, "wall_ms": wall, "cpu_ms": cpu, "reported": len(poses)} | _errors(
-        scene, poses
-    )
+    row = {"seed": seed, "wall_ms": wall, "cpu_ms": cpu, "reported": len(poses)}
+    return row | ({"stages_ms": stages} if stages else {}) | _errors(scene, poses)
 
 
 def main() -> None:
@@ -112,6 +123,11 @@ def main() -> None:
         "yaw_over_2deg": int(sum(e > 2.0 for e in yaw)),
         "wall_ms_median": statistics.median(r["wall_ms"] for r in rows),
         "cpu_ms_median": statistics.median(r["cpu_ms"] for r in rows),
+        # --locate: the median of each stage (decode: the depth PNG to points)
+        "stages_ms_median": {
+            k: statistics.median(r["stages_ms"][k] for r in rows if k in r["stages_ms"])
+            for k in rows[0].get("stages_ms", {})
+        },
         "load_average": [load_before, os.getloadavg()[0]],
         "cores": os.cpu_count(),
         "revision": git_revision(),

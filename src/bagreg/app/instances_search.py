@@ -288,13 +288,24 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     return best(coarse + np.radians(np.arange(-1.0, 1.05, 0.1)))
 
 
-def _own_top(cand: Candidate, hm: HeightMap, dips: np.ndarray, band: float) -> np.ndarray:
-    """``(R, C)`` bool: cells within ``band`` of ``cand``'s top plane and not in a dip."""
-    i, j = np.indices(hm.height.shape)
+def _own_top(
+    cand: Candidate, fp: Footprint, hm: HeightMap, dips: np.ndarray, band: float
+) -> np.ndarray:
+    """``(R, C)`` bool: cells within ``band`` of ``cand``'s top plane and not in a dip, in the
+    window ``score_at`` looks at (its footprint and strips); False elsewhere."""
+    out = np.zeros(hm.height.shape, dtype=bool)
+    half = np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell
+    lo = np.maximum(hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0], 0)
+    hi = np.minimum(hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1, out.shape)
+    if (hi <= lo).any():
+        return out
+    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
     xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    win = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
     with np.errstate(invalid="ignore"):
-        near = np.abs(hm.height.ravel() - cand.top_height(xy)) <= band
-    return near.reshape(hm.height.shape) & ~dips
+        near = np.abs(hm.height[win].ravel() - cand.top_height(xy)) <= band
+    out[win] = near.reshape(i.shape) & ~dips[win]
+    return out
 
 
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
@@ -395,7 +406,7 @@ def search(
         # plane (a band around the template's height also holds a stereo camera's fattened
         # edges and a rounded edge's fall, 1-2 cm lower, so the strips outside a carton's
         # sides look like top and its true pose scores ~0)
-        own = _own_top(c, hm, dips, max(OWN_BAND, NOISE_BAND * noise))
+        own = _own_top(c, fp, hm, dips, max(OWN_BAND, NOISE_BAND * noise))
         fine = score_at(c, fp, hm, own, half_seen - own)
         if fine < MIN_OWN_SCORE:
             continue
