@@ -165,6 +165,13 @@ def load_yaml(
     then ``overrides`` (command-line flags that were given) on top of the file's keys."""
     if path is None:
         return from_dict(cls, overrides or {})
+    data = read_yaml_mapping(path)
+    return from_dict(cls, {**data, **(overrides or {})}, Path(path).name)
+
+
+def read_yaml_mapping(path: str | os.PathLike) -> dict[str, Any]:
+    """A YAML file's top-level mapping (``{}`` for an empty file); an unreadable file, bad
+    YAML or another top-level type is a ``ConfigError`` naming the file."""
     import yaml
 
     p = Path(path)
@@ -176,4 +183,4 @@ def load_yaml(
         raise ConfigError(f"{p}: not valid YAML ({e})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: the config must be a mapping of keys to values")
-    return from_dict(cls, {**data, **(overrides or {})}, p.name)
+    return data

@@ -111,9 +111,7 @@ def load_cell_config(
     were given) go on top of the file's ``locate`` keys."""
     from pathlib import Path
 
-    import yaml
-
-    from bagreg.config import from_dict, to_dict
+    from bagreg.config import from_dict, read_yaml_mapping, to_dict
     from bagreg.errors import ConfigError
 
     data: dict = {}
@@ -121,14 +119,7 @@ def load_cell_config(
     if path is not None:
         p = Path(path)
         where = p.name
-        try:
-            data = yaml.safe_load(p.read_text()) or {}
-        except OSError as e:
-            raise ConfigError(f"{p}: cannot read the config ({e.strerror})") from None
-        except yaml.YAMLError as e:
-            raise ConfigError(f"{p}: not valid YAML ({e})") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"{p}: the config must be a mapping with locate/preprocess sections")
+        data = read_yaml_mapping(p)
         unknown = set(data) - {"locate", "preprocess"}
         if unknown:
             raise ConfigError(
