@@ -25,6 +25,9 @@ from bagreg.geometry import inverse, make_transform
 POINT_MARGIN = 0.01
 #: its top's plane is fitted on its points within the footprint shrunk by this
 PLANE_MARGIN = 0.03
+#: how far in from its sides a carton's top face is flat: cardboard edges are rounded over
+#: their last 8-20 mm (the real frame of issue #15), so free space is judged inside this
+ROUNDED_EDGE = 0.02
 #: points of a carton its checks look at (a regular subsample; ~6 mm apart on a 0.4 x 0.3 top)
 CHECK_POINTS = 3000
 
@@ -156,10 +159,15 @@ def check_carton(
     rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
     dcov, _ = cKDTree(obs).query(spec.points, distance_upper_bound=2 * limits.inlier_distance)
     coverage = float(np.isfinite(dcov).mean())
-    # free space is judged on the top face only: a carton's walls, seen edge-on from above,
-    # are where depth cameras drop out (shadows, grazing angles), and there the camera sees
-    # the deck through them
+    # free space is judged on the top face only, less its rounded edges: a carton's walls,
+    # seen edge-on from above, are where depth cameras drop out (shadows, grazing angles),
+    # and there the camera sees the deck through them; and rays over a rounded edge's far
+    # side, seen obliquely, pass over the carton to the deck
     upper = spec.points[spec.points[:, 2] >= spec.points[:, 2].max() - 1e-6]
+    inner = (np.abs(upper[:, 0]) <= spec.length / 2 - ROUNDED_EDGE) & (
+        np.abs(upper[:, 1]) <= spec.width / 2 - ROUNDED_EDGE
+    )
+    upper = upper[inner] if inner.sum() >= 10 else upper
     T = carton.T_camera_bag
     hidden, seen = depth_index.free_space(upper @ T[:3, :3].T + T[:3, 3], limits.free_space_margin)
     out = CartonCheck(conf, rmse, coverage, hidden, seen)

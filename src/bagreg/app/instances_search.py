@@ -63,6 +63,23 @@ OWN_MARGIN = 0.005
 BELOW_SUPPORT = 0.05
 #: layers searched at most (cartons on cartons of the same kind)
 MAX_LAYERS = 3
+#: the height map's cells are widened where they hold fewer than the first number of points
+#: on average, to hold the second: a 640 x 480 camera 3 m up puts ~1.2 points in a 5 mm
+#: cell (many cells none); 1.7 m up, ~3
+MIN_CELL_POINTS, CELL_POINTS = 2.0, 3.0
+#: ``fit_outline``: the outline is looked for this far outside the footprint (metres); a side
+#: needs this many points to count, three sides must; points this near a corner (along both
+#: sides) are left out, and after two rounds those this far off the fitted outline
+OUTLINE_REACH, OUTLINE_MIN_POINTS, OUTLINE_CORNER, OUTLINE_OUTLIER = 0.02, 5, 0.02, 0.01
+#: ... the fit may move the carton at most this far (metres), inset its outline at most this
+#: (a rounded top edge is 8-20 mm wide), in at most this many Gauss-Newton rounds
+OUTLINE_MAX_MOVE, OUTLINE_MAX_TURN, OUTLINE_MAX_INSET, OUTLINE_ROUNDS = 0.06, 20.0, 0.025, 8
+#: ... and its ends' and sides' insets may differ by at most this (metres): more, and it is
+#: another size's outline (the scenes' and the test pallet's sizes differ by 5 cm or more)
+OUTLINE_SIZE_TOL = 0.01
+#: ... measured apart only where each end and side has outline points along this fraction
+#: of its length
+OUTLINE_APART = 0.3
 
 
 def overlapping(
@@ -288,13 +305,128 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     return best(coarse + np.radians(np.arange(-1.0, 1.05, 0.1)))
 
 
-def _own_top(
+def outline_points(
     cand: Candidate, fp: Footprint, hm: HeightMap, dips: np.ndarray, band: float
 ) -> np.ndarray:
+    """``(K, 2)`` support-frame points of the outline of ``cand``'s own top region: the
+    connected cells within ``band`` of its top plane and not in ``dips`` (``_own_top``)
+    under its core, holes filled; the points are the cell edges between the region and what
+    is not top (a dip, a drop, a dropout beside the carton), within ``OUTLINE_REACH`` of its
+    footprint. Where the region runs on past that (a neighbour at the same height with no
+    dip between them) that side has no points."""
+    from scipy import ndimage
+
+    half = np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH
+    own = _own_top(cand, fp, hm, dips, band, 2 * OUTLINE_REACH)
+    lo = np.maximum(hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0], 0)
+    hi = np.minimum(hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1, own.shape)
+    none = np.zeros((0, 2))
+    if (hi - lo < 3).any():
+        return none
+    win = own[lo[0] : hi[0], lo[1] : hi[1]]
+    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
+    flat = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    lab, n = ndimage.label(win)
+    core = lab.ravel()[cand.contains(flat, fp, -CORE_MARGIN) & (lab.ravel() > 0)]
+    if n == 0 or len(core) == 0:
+        return none
+    region = ndimage.binary_fill_holes(lab == np.bincount(core).argmax())
+    reach = cand.contains(flat, fp, OUTLINE_REACH).reshape(win.shape)
+    pts = []
+    for axis in (0, 1):  # neighbours along rows (y), then along columns (x)
+        for step in (-1, 1):
+            edge = region & ~np.roll(region, -step, axis=axis) & reach
+            border = [slice(None), slice(None)]  # the window's border is no outline
+            border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
+            edge[tuple(border)] = False
+            off = np.zeros(2)
+            off[1 - axis] = 0.5 * step * hm.cell
+            pts.append(flat[np.flatnonzero(edge.ravel())] + off)
+    return np.concatenate(pts)
+
+
+def fit_outline(
+    cand: Candidate, fp: Footprint, hm: HeightMap, dips: np.ndarray, band: float
+) -> Candidate | None:
+    """``cand`` moved and turned so that its footprint, inset on its ends and on its sides
+    (the rounded top edges), fits its top's outline (``outline_points``): least squares over
+    ``(x, y, yaw, end inset, side inset)``, each point on the nearest side, points near the
+    corners left out (rounded corners), those past ``OUTLINE_OUTLIER`` dropped after two
+    rounds. Where an end or a side has too few points (a neighbour at its height with no dip
+    between them) the two insets are one.
+
+    Unlike the top cells' centroid, the outline is blind to what lies inside the top: a dark
+    label that returns no depth, tape, a dent. Returns ``cand`` unchanged when fewer than
+    three sides hold ``OUTLINE_MIN_POINTS`` points, or when the fit moves it further than
+    ``OUTLINE_MAX_MOVE`` / ``OUTLINE_MAX_TURN`` (it fitted something else: a row of
+    cartons). ``None`` when the outline is another size's: inset past ``OUTLINE_MAX_INSET``
+    (a smaller carton) or out past ``OUTLINE_REACH`` (a larger one), or its two insets
+    differing by more than ``OUTLINE_SIZE_TOL`` (a carton's edges are rounded alike all
+    round; a carton 5 cm shorter is not)."""
+    q = outline_points(cand, fp, hm, dips, band)
+    if len(q) < 3 * OUTLINE_MIN_POINTS:
+        return cand
+    p = np.array([cand.x, cand.y, cand.yaw, 0.0, 0.0])
+    keep = np.ones(len(q), dtype=bool)
+    apart = False
+    for it in range(OUTLINE_ROUNDS):
+        c, s = np.cos(p[2]), np.sin(p[2])
+        d = q - p[:2]
+        u, v = d @ [c, s], d @ [-s, c]
+        a, b = fp.length / 2 - p[3], fp.width / 2 - p[4]
+        ru, rv = np.abs(u) - a, np.abs(v) - b
+        on_u = np.abs(ru) < np.abs(rv)  # on an end (a side across the length)
+        corner = (np.abs(u) > a - OUTLINE_CORNER) & (np.abs(v) > b - OUTLINE_CORNER)
+        r = np.where(on_u, ru, rv)
+        if it >= 2:
+            keep = np.abs(r) <= OUTLINE_OUTLIER
+        use = keep & ~corner
+        ends = [(use & on_u & (u > 0)).sum(), (use & on_u & (u < 0)).sum()]
+        sides = [(use & ~on_u & (v > 0)).sum(), (use & ~on_u & (v < 0)).sum()]
+        enough = [k >= OUTLINE_MIN_POINTS for k in ends + sides]
+        if sum(enough) < 3:
+            return cand
+        # both ends and both sides seen along a good part of them: their insets are measured
+        # apart (a side seen over a few cells, beside a dropout, says little of its inset)
+        span = np.array([fp.width, fp.width, fp.length, fp.length]) / hm.cell
+        apart = bool((np.array(ends + sides) >= OUTLINE_APART * span).all())
+        su, sv = np.sign(u), np.sign(v)
+        one, zero = np.ones_like(u), np.zeros_like(u)
+        J = np.where(  # d r / d (x, y, yaw, end inset, side inset)
+            on_u[:, None],
+            np.stack([-su * c, -su * s, su * v, one, zero], axis=1),
+            np.stack([sv * s, -sv * c, -sv * u, zero, one], axis=1),
+        )[use]
+        if not apart:  # one inset for all
+            J = np.column_stack([J[:, :3], J[:, 3] + J[:, 4]])
+            p[3] = p[4] = 0.5 * (p[3] + p[4])
+        step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
+        p = p + (step if apart else np.append(step, step[3]))
+        if it >= 2 and np.abs(step[:3]).max() < 1e-4:
+            break
+    moved = np.hypot(p[0] - cand.x, p[1] - cand.y)
+    if moved > OUTLINE_MAX_MOVE or abs(p[2] - cand.yaw) > np.radians(OUTLINE_MAX_TURN):
+        return cand
+    if apart and abs(p[3] - p[4]) > OUTLINE_SIZE_TOL:
+        return None
+    if not ((p[3:] >= -OUTLINE_REACH) & (p[3:] <= OUTLINE_MAX_INSET)).all():
+        return None
+    return cand._replace(x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
+
+
+def _own_top(
+    cand: Candidate,
+    fp: Footprint,
+    hm: HeightMap,
+    dips: np.ndarray,
+    band: float,
+    grow: float = 0.0,
+) -> np.ndarray:
     """``(R, C)`` bool: cells within ``band`` of ``cand``'s top plane and not in a dip, in the
-    window ``score_at`` looks at (its footprint and strips); False elsewhere."""
+    window ``score_at`` looks at (its footprint and strips), grown by ``grow`` metres; False
+    elsewhere."""
     out = np.zeros(hm.height.shape, dtype=bool)
-    half = np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell
+    half = np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell + grow
     lo = np.maximum(hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0], 0)
     hi = np.minimum(hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1, out.shape)
     if (hi <= lo).any():
@@ -360,6 +492,12 @@ def search(
             0,
         )
     hm = height_map(pts, cell)
+    # a camera far up samples the support about as densely as the cells: one point a cell
+    # or none, in a moire of empty cells that no footprint's core is valid over; there the
+    # cells are widened to hold ``CELL_POINTS`` points on average
+    density = len(pts) / max(int(np.isfinite(hm.height).sum()), 1)
+    if density < MIN_CELL_POINTS:
+        hm = height_map(pts, cell * np.sqrt(CELL_POINTS / density))
     dips = dip_mask(hm)
     valid = np.isfinite(hm.height)
     grad = gradients(hm)
@@ -389,9 +527,11 @@ def search(
     alive = np.ones(len(cands), dtype=bool)
     found: list[Candidate] = []
     regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
-    while alive.any():
-        i = int(np.flatnonzero(alive)[0])
-        alive[i] = False
+    band = max(OWN_BAND, NOISE_BAND * noise)
+
+    def examine(i: int) -> Candidate | None:
+        """Coarse candidate ``i`` refined, fitted to its outline and re-scored on its own
+        top (``None``: it does not look like its template's carton)."""
         s, x, y, yaw, t, k = cands[i]
         t, k = int(t), int(k)
         fp = footprints[t]
@@ -400,30 +540,67 @@ def search(
         if (t, k) not in regions:
             regions[t, k] = ndimage.label(m)[0]
         c = refine(c, fp, hm, grad, cells, regions[t, k])
-        # the refined pose must still look like a carton (a footprint turned a quarter off,
-        # refined onto a carton's top, does not)
-        # re-scored against its own top: the cells within ``own_band`` of its fitted top
-        # plane (a band around the template's height also holds a stereo camera's fattened
-        # edges and a rounded edge's fall, 1-2 cm lower, so the strips outside a carton's
-        # sides look like top and its true pose scores ~0)
-        own = _own_top(c, fp, hm, dips, max(OWN_BAND, NOISE_BAND * noise))
-        fine = score_at(c, fp, hm, own, half_seen - own)
-        if fine < MIN_OWN_SCORE:
+        fitted = fit_outline(c, fp, hm, dips, band)
+        if fitted is None:  # its outline is another size's
+            return None
+
+        # scored against its own top: the cells within ``band`` of its fitted top plane
+        # (a band around the template's height also holds a stereo camera's fattened edges
+        # and a rounded edge's fall, 1-2 cm lower, so the strips outside a carton's sides
+        # look like top and its true pose scores ~0)
+        def fine(c: Candidate) -> float:
+            own = _own_top(c, fp, hm, dips, band)
+            return score_at(c, fp, hm, own, half_seen - own)
+
+        # the outline's pose where it scores at least as well (where a side's outline is a
+        # neighbour's, joined to it, the fit can slide off)
+        score = fine(c)
+        if fitted is not c:
+            moved = fine(fitted)
+            if moved >= score:
+                c, score = fitted, moved
+        return c._replace(score=score) if score >= MIN_OWN_SCORE else None
+
+    def explains(c: Candidate) -> float:  # the top area its score vouches for
+        return c.score * footprints[c.template].length * footprints[c.template].width
+
+    def same_carton(a: Candidate, b: Candidate) -> bool:  # either's centre inside the other
+        def inside(p: Candidate, q: Candidate) -> bool:
+            return bool(q.contains(np.array([[p.x, p.y]]), footprints[q.template])[0])
+
+        return inside(a, b) or inside(b, a)
+
+    def clashes(c: Candidate) -> bool:  # it slid onto a carton already kept
+        fp = footprints[c.template]
+        at = (np.array([c.x]), np.array([c.y]), np.array([c.yaw]))
+        size = np.array([[fp.length / 2, fp.width / 2]])
+        # kept cartons a degree off may touch at a corner: OVERLAP_SHRINK
+        return any(
+            overlapping(f, footprints[f.template], *at, size, OVERLAP_SHRINK)[0] for f in found
+        )
+
+    while alive.any():
+        i = int(np.flatnonzero(alive)[0])
+        alive[i] = False
+        c = examine(i)
+        if c is None or clashes(c):
             continue
-        c = c._replace(score=fine)
-        if any(
-            overlapping(
-                f,
-                footprints[f.template],
-                np.array([c.x]),
-                np.array([c.y]),
-                np.array([c.yaw]),
-                np.array([[fp.length / 2, fp.width / 2]]),
-                OVERLAP_SHRINK,  # kept cartons a degree off may touch at a corner
-            )[0]
-            for f in found
-        ):
-            continue  # it slid onto a carton already kept
+        # mixed pallets: the other templates' best candidates on the same carton compete
+        # with it, and the one that explains most of the top wins (a small carton's
+        # footprint in a corner of a larger carton's top scores as well as the larger's)
+        rivals = alive & (cands[:, 4] != c.template)
+        rivals &= overlapping(
+            c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
+        )
+        for t in np.unique(cands[rivals, 4]):
+            j = int(np.flatnonzero(rivals & (cands[:, 4] == t))[0])
+            alive[j] = False
+            r = examine(j)
+            if r is None or not same_carton(r, c) or clashes(r):
+                continue
+            if explains(r) > explains(c):
+                c = r
         found.append(c)
+        fp = footprints[c.template]
         alive &= ~overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
     return SearchResult(found, hm, considered)

@@ -24,6 +24,9 @@ PLANE_POINTS = 20_000
 PLANE_DISTANCE = 0.01
 #: a height bin (metres) holding this fraction of the points or more can be a plane
 MIN_PLANE_FRACTION = 0.01
+#: ... counted over the bins within this many times the dominant plane's noise of it, where
+#: they hold this many times what lies beside them on average
+NOISE_PLANES, PLANE_CONTRAST = 2.0, 2.0
 #: a point within this of a template's top height (or this fraction of the height) above a
 #: plane counts for that plane as a package top standing on it
 TOP_BAND, TOP_BAND_FRACTION = 0.02, 0.1
@@ -160,6 +163,16 @@ def plane_noise(points: np.ndarray, normal: np.ndarray, offset: float) -> float:
     return float(1.4826 * np.median(np.abs(r - np.median(r))))
 
 
+def _stands_out(counts: np.ndarray, p: int, w: int) -> bool:
+    """Whether the bins within ``w`` of bin ``p`` hold on average ``PLANE_CONTRAST`` times
+    what the bins ``w + 1`` to ``3 w + 1`` beyond them on either side do."""
+    inner = counts[max(p - w, 0) : p + w + 1].mean()
+    beside = np.concatenate(
+        [counts[max(p - 3 * w - 1, 0) : max(p - w, 0)], counts[p + w + 1 : p + 3 * w + 2]]
+    )
+    return len(beside) == 0 or inner >= PLANE_CONTRAST * beside.mean()
+
+
 def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray, float]]:
     """``(normal, offset)`` of each plane parallel to the dominant one holding at least
     ``MIN_PLANE_FRACTION`` of ``points`` ``(N, 3)`` (camera frame), nearest the camera first."""
@@ -169,14 +182,22 @@ def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray,
     h = dom.signed_distance(sub)
     lo = np.floor(h.min() / PLANE_DISTANCE)
     counts = np.bincount(np.floor(h / PLANE_DISTANCE - lo).astype(np.int64))
-    padded = np.concatenate([[0], counts, [0]])
+    # a plane's points spread over +-NOISE_PLANES sigma: at a stereo camera's 10 mm (3 m up)
+    # a deck between cartons holds 1.5% of the points over five 1 cm bins, none over 0.6%
+    sigma = plane_noise(sub, dom.normal, dom.offset)
+    w = round(NOISE_PLANES * sigma / PLANE_DISTANCE)
+    mass = np.convolve(counts, np.ones(2 * w + 1), mode="same") if w else counts
+    padded = np.concatenate([[0], mass, [0]])
     peaks = np.flatnonzero(
-        (counts >= padded[:-2]) & (counts > padded[2:]) & (counts >= MIN_PLANE_FRACTION * len(sub))
+        (mass >= padded[:-2]) & (mass > padded[2:]) & (mass >= MIN_PLANE_FRACTION * len(sub))
     )
+    if w:  # a plane stands out of what lies beside it (a cloud with no plane does not)
+        peaks = [p for p in peaks if _stands_out(counts, p, w)]
+    fit_band = max(PLANE_DISTANCE, NOISE_PLANES * sigma)
     planes = []
     for p in peaks:
         centre = (lo + p + 0.5) * PLANE_DISTANCE
-        band = np.abs(h - centre) <= PLANE_DISTANCE
+        band = np.abs(h - centre) <= fit_band
         n, d = fit_plane_lsq(sub[band]) if band.sum() >= 3 else (dom.normal, dom.offset)
         if n @ dom.normal < 0.95:  # a band of a slope, not a plane parallel to the dominant
             n, d = dom.normal, float(dom.offset - centre)

@@ -161,23 +161,71 @@ def draw_solid(canvas: Canvas, K: CameraIntrinsics, T_camera_world: np.ndarray, 
     if len(us) == 0:
         return
     hit = raycast_box(T_cb, s.half, K, us, vs)
-    depth = hit.depth
     if s.edge_drop > 0 and s.edge_width > 0:
-        depth = depth + _edge_fall(T_cb, s, K, hit)
+        extra, moved, missed = _edge_fall(T_cb, s, K, hit)
+        # a wall's hit moved onto the fall is seen as the top is (the top's own hits keep it)
+        ray = _rays(K, hit.us, hit.vs) @ T_cb[:3, :3]
+        cos = np.where(moved, np.abs(ray[:, 2]) / np.linalg.norm(ray, axis=1), hit.normal_cos)
+        keep = ~missed
+        hit = hit._replace(
+            us=hit.us[keep], vs=hit.vs[keep], depth=(hit.depth + extra)[keep],
+            normal_cos=cos[keep], p_box=hit.p_box[keep], axis=hit.axis[keep],
+            side=hit.side[keep],
+        )  # fmt: skip
+    depth, cos = hit.depth, hit.normal_cos
     _write(
-        canvas, hit.vs * K.width + hit.us, depth, hit.normal_cos, s.label,
+        canvas, hit.vs * K.width + hit.us, depth, cos, s.label,
         _marks_material(hit, s.marks),
     )  # fmt: skip
 
 
-def _edge_fall(T_cb: np.ndarray, s: Solid, K: CameraIntrinsics, hit: BoxHit) -> np.ndarray:
-    """``(N,)`` extra depth of the top-face hits where the rounded edges fall: the fall along
-    the box's z, seen along each pixel's ray (the top face's other hits: 0)."""
+def _edge_fall(
+    T_cb: np.ndarray, s: Solid, K: CameraIntrinsics, hit: BoxHit
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the rays of ``hit`` meet the box with its rounded top edges: ``(N,)`` the extra
+    depth of each hit, ``(N,)`` bool the hits that move onto the fallen top surface
+    ``z = half_z - fall(x, y)`` (box frame), and ``(N,)`` bool the rays that miss the box
+    after all (they pass over its edge, outward and above the fall: the far side of a
+    rounded edge seen obliquely).
+
+    Those are the top face's hits and the side walls' hits above the fallen edge (the box's
+    walls stop ``edge_drop`` below its top plane, where the rounded edge begins; a ray that
+    meets a wall above that passes over the edge onto the fall). Each ray goes on sideways
+    as it descends, so the fall is found where the ray meets it, not under where it crossed
+    the top's plane: a bisection on ``d = fall(xy(d))``, ``d`` the descent below the top's
+    plane, from where the ray entered (``d - fall`` is below 0 there and not below 0 at
+    ``edge_drop``)."""
     top = (hit.axis == 2) & (hit.side > 0)
-    edge = np.minimum(s.half[0] - np.abs(hit.p_box[:, 0]), s.half[1] - np.abs(hit.p_box[:, 1]))
-    fall = s.edge_drop * np.clip(1.0 - edge / s.edge_width, 0.0, 1.0) * top
-    d_box_z = np.abs(_rays(K, hit.us, hit.vs) @ T_cb[:3, 2])  # ray (z = 1) along the box's z
-    return fall / np.maximum(d_box_z, 1e-6)
+    z0 = s.half[2] - hit.p_box[:, 2]  # descent below the top's plane where the ray entered
+    wall = (hit.axis < 2) & (z0 < s.edge_drop)
+    out, moved = np.zeros(len(hit.depth)), np.zeros(len(hit.depth), dtype=bool)
+    missed = moved.copy()
+    idx = np.flatnonzero(top | wall)
+    if len(idx) == 0:
+        return out, moved, missed
+    ray = _rays(K, hit.us[idx], hit.vs[idx]) @ T_cb[:3, :3]  # box frame, camera z = 1
+    down = np.maximum(-ray[:, 2], 1e-6)  # descent along the box's -z per unit of depth
+    sideways = ray[:, :2] / down[:, None]
+    start = np.maximum(z0[idx], 0.0)
+    p_plane = hit.p_box[idx, :2] - start[:, None] * sideways  # where it crossed the plane
+
+    def edge(d: np.ndarray) -> np.ndarray:  # distance inside the face's nearest edge
+        xy = p_plane + d[:, None] * sideways
+        return np.minimum(s.half[0] - np.abs(xy[:, 0]), s.half[1] - np.abs(xy[:, 1]))
+
+    def fall(d: np.ndarray) -> np.ndarray:
+        return s.edge_drop * np.clip(1.0 - edge(d) / s.edge_width, 0.0, 1.0)
+
+    lo, hi = start.copy(), np.full(len(idx), s.edge_drop)
+    for _ in range(30):  # to ~1e-11 m
+        mid = 0.5 * (lo + hi)
+        below = mid < fall(mid)
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    d = 0.5 * (lo + hi)
+    out[idx] = (d - start) / down
+    moved[idx] = out[idx] > 0
+    missed[idx] = edge(d) < -1e-9
+    return out, moved, missed
 
 
 def solid_footprint(K: CameraIntrinsics, T_camera_world: np.ndarray, s: Solid) -> int:

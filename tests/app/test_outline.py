@@ -1,0 +1,97 @@
+"""The outline fit of a carton's top (``instances_search.fit_outline``) on height maps made
+here: a carton with rounded edges, a dark label that returns no depth, a wrong start."""
+
+import numpy as np
+import pytest
+
+from bagreg.app.footprints import Candidate, Footprint, HeightMap, dip_mask
+from bagreg.app.instances_search import fit_outline, search
+
+CELL = 0.005
+X, Y, YAW = 0.6, 0.5, np.radians(7.0)
+L, W, H = 0.40, 0.30, 0.20
+
+
+def _carton_map(label: bool = True) -> HeightMap:
+    """A 0.4 x 0.3 carton top at 0.2 m on a deck at 0: its edges fall 15 mm over their last
+    12 mm; a 10 x 12 cm label 8 cm off centre returns no depth."""
+    ys, xs = np.mgrid[0:200, 0:240]
+    x, y = (xs + 0.5) * CELL, (ys + 0.5) * CELL
+    u = (x - X) * np.cos(YAW) + (y - Y) * np.sin(YAW)
+    v = -(x - X) * np.sin(YAW) + (y - Y) * np.cos(YAW)
+    edge = np.minimum(L / 2 - np.abs(u), W / 2 - np.abs(v))
+    h = np.where(edge >= 0, H - 0.015 * np.clip(1 - edge / 0.012, 0, 1), 0.0)
+    if label:
+        h[(np.abs(u - 0.08) < 0.05) & (np.abs(v) < 0.06)] = np.nan
+    return HeightMap(h, np.zeros(2), CELL)
+
+
+def _start() -> Candidate:
+    return Candidate(0, X + 0.008, Y - 0.006, YAW + np.radians(4.0), H, 1, 0.5)
+
+
+def test_outline_fit_is_blind_to_a_label_hole():
+    hm = _carton_map()
+    got = fit_outline(_start(), Footprint(L, W, H), hm, dip_mask(hm), 0.015)
+    assert got is not None
+    assert np.hypot(got.x - X, got.y - Y) < 0.0015
+    assert abs(np.degrees(got.yaw - YAW)) < 0.3
+    # the top cells' centroid, which the refinement starts from, is pulled off by the hole
+    top = np.argwhere(np.abs(hm.height - H) < 0.015)
+    cx, cy = (top[:, ::-1] + 0.5).mean(axis=0) * CELL
+    assert np.hypot(cx - X, cy - Y) > 0.005
+
+
+@pytest.mark.parametrize("size", [(0.45, 0.30), (0.40, 0.35), (0.45, 0.35)])
+def test_outline_of_a_larger_size_is_refused(size):
+    """A footprint 5 cm longer, wider, or both than the carton is not its template: its
+    ends and sides would need insets 2.5 cm apart, or past a rounded edge's."""
+    hm = _carton_map(label=False)
+    fp = Footprint(*size, H)
+    assert fit_outline(_start(), fp, hm, dip_mask(hm), 0.015) is None
+
+
+def test_a_shorter_template_does_not_take_the_carton():
+    """A footprint 5 cm shorter sees its carton's top run on past an end, as a carton's does
+    into a touching neighbour with no dip between them, so its outline cannot refuse it;
+    ``search`` still reports the carton once, with its own template, whichever order the
+    templates are given in. (Where the shorter one comes first, the templates' competition
+    in ``search`` gives the carton to the one explaining most of its top: seed 18 of the
+    stereo carton scenes; here the right template's candidates come first.)"""
+    ys, xs = np.mgrid[0:480, 0:560]
+    x, y = (xs + 0.5) * CELL / 2, (ys + 0.5) * CELL / 2  # 4 points a cell
+    u = (x - X) * np.cos(YAW) + (y - Y) * np.sin(YAW)
+    v = -(x - X) * np.sin(YAW) + (y - Y) * np.cos(YAW)
+    edge = np.minimum(L / 2 - np.abs(u), W / 2 - np.abs(v))
+    z = np.where(edge >= 0, H - 0.015 * np.clip(1 - edge / 0.012, 0, 1), 0.0)
+    pts = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    right, short = Footprint(L, W, H), Footprint(0.35, W, H)
+    for fps, want in (([short, right], 1), ([right, short], 0)):
+        found = search(pts, fps, workers=1).found
+        assert len(found) == 1 and found[0].template == want
+        assert np.hypot(found[0].x - X, found[0].y - Y) < 0.002
+
+
+def test_outline_of_its_own_size_is_kept():
+    hm = _carton_map(label=False)
+    got = fit_outline(_start(), Footprint(L, W, H), hm, dip_mask(hm), 0.015)
+    assert got is not None and np.hypot(got.x - X, got.y - Y) < 0.0015
+
+
+def test_a_sparse_frame_widens_the_cells():
+    """A camera 3 m up samples about one point per 5 mm cell (a grid 4.6 mm apart, turned to
+    the cells: a moire of empty ones): the cells are widened, and the carton is found on
+    them where it is. (Noise-free, it is found at 5 mm too; with a stereo camera's noise and
+    dropouts 3 m up it was not: docs/cartons.md.)"""
+    a = np.radians(20.0)  # the camera's pixel grid is not the height map's
+    g = np.arange(-0.6, 0.6, 0.0046)
+    gx, gy = np.meshgrid(g, g)
+    x, y = X + gx * np.cos(a) - gy * np.sin(a), Y + gx * np.sin(a) + gy * np.cos(a)
+    u = (x - X) * np.cos(YAW) + (y - Y) * np.sin(YAW)
+    v = -(x - X) * np.sin(YAW) + (y - Y) * np.cos(YAW)
+    edge = np.minimum(L / 2 - np.abs(u), W / 2 - np.abs(v))
+    z = np.where(edge >= 0, H - 0.015 * np.clip(1 - edge / 0.012, 0, 1), 0.0)
+    pts = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    res = search(pts, [Footprint(L, W, H)], workers=1)
+    assert res.height_map.cell > CELL
+    assert len(res.found) == 1 and np.hypot(res.found[0].x - X, res.found[0].y - Y) < 0.003
