@@ -182,21 +182,31 @@ def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray,
     h = dom.signed_distance(sub)
     lo = np.floor(h.min() / PLANE_DISTANCE)
     counts = np.bincount(np.floor(h / PLANE_DISTANCE - lo).astype(np.int64))
-    # a plane's points spread over +-NOISE_PLANES sigma: at a stereo camera's 10 mm (3 m up)
-    # a deck between cartons holds 1.5% of the points over five 1 cm bins, none over 0.6%
-    sigma = plane_noise(sub, dom.normal, dom.offset)
+
+    def peaks_of(mass: np.ndarray) -> np.ndarray:
+        padded = np.concatenate([[0], mass, [0]])
+        return np.flatnonzero(
+            (mass >= padded[:-2]) & (mass > padded[2:]) & (mass >= MIN_PLANE_FRACTION * len(sub))
+        )
+
+    def centre_of(p: int) -> float:
+        return float((lo + p + 0.5) * PLANE_DISTANCE)
+
+    # a plane's points spread over +-NOISE_PLANES sigma of the camera's noise (the spread of
+    # the flattest plane in view; the dominant plane may be a layer of sacks' crowns): at a
+    # stereo camera's 10 mm (3 m up) a deck between cartons holds 1.5% of the points over
+    # five 1 cm bins, none over 0.6%
+    peaks = peaks_of(counts)
+    spreads = [plane_noise(sub, dom.normal, dom.offset - centre_of(p)) for p in peaks]
+    sigma = min(spreads) if spreads else plane_noise(sub, dom.normal, dom.offset)
     w = round(NOISE_PLANES * sigma / PLANE_DISTANCE)
-    mass = np.convolve(counts, np.ones(2 * w + 1), mode="same") if w else counts
-    padded = np.concatenate([[0], mass, [0]])
-    peaks = np.flatnonzero(
-        (mass >= padded[:-2]) & (mass > padded[2:]) & (mass >= MIN_PLANE_FRACTION * len(sub))
-    )
-    if w:  # a plane stands out of what lies beside it (a cloud with no plane does not)
+    if w:  # a plane also stands out of what lies beside it (a cloud with no plane does not)
+        peaks = peaks_of(np.convolve(counts, np.ones(2 * w + 1), mode="same"))
         peaks = [p for p in peaks if _stands_out(counts, p, w)]
     fit_band = max(PLANE_DISTANCE, NOISE_PLANES * sigma)
     planes = []
     for p in peaks:
-        centre = (lo + p + 0.5) * PLANE_DISTANCE
+        centre = centre_of(p)
         band = np.abs(h - centre) <= fit_band
         n, d = fit_plane_lsq(sub[band]) if band.sum() >= 3 else (dom.normal, dom.offset)
         if n @ dom.normal < 0.95:  # a band of a slope, not a plane parallel to the dominant
