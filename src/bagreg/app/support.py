@@ -200,14 +200,17 @@ def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray,
     spreads = [plane_noise(sub, dom.normal, dom.offset - centre_of(p)) for p in peaks]
     sigma = min(spreads) if spreads else plane_noise(sub, dom.normal, dom.offset)
     w = round(NOISE_PLANES * sigma / PLANE_DISTANCE)
-    if w:  # a plane also stands out of what lies beside it (a cloud with no plane does not)
-        peaks = peaks_of(np.convolve(counts, np.ones(2 * w + 1), mode="same"))
-        peaks = [p for p in peaks if _stands_out(counts, p, w)]
-    fit_band = max(PLANE_DISTANCE, NOISE_PLANES * sigma)
+    if w:  # more planes, each standing out of what lies beside it (a cloud with no plane
+        # does not); the 1 cm bins' own peaks stay (the wider bins lost a deck beside sacks)
+        wide = peaks_of(np.convolve(counts, np.ones(2 * w + 1), mode="same"))
+        wide = [p for p in wide if _stands_out(counts, p, w)]
+        peaks = sorted(
+            list(peaks) + [p for p in wide if np.abs(np.asarray(peaks) - p).min(initial=99) > w]
+        )
     planes = []
     for p in peaks:
         centre = centre_of(p)
-        band = np.abs(h - centre) <= fit_band
+        band = np.abs(h - centre) <= PLANE_DISTANCE
         n, d = fit_plane_lsq(sub[band]) if band.sum() >= 3 else (dom.normal, dom.offset)
         if n @ dom.normal < 0.95:  # a band of a slope, not a plane parallel to the dominant
             n, d = dom.normal, float(dom.offset - centre)
