@@ -86,10 +86,10 @@ def run(seed: int, use_locate: bool) -> dict:
         poses = [(b.template, b.T_frame_bag) for b in res.bags]
     else:
         w0, c0 = time.perf_counter(), time.process_time()
-        pts = pts[np.isfinite(pts).all(axis=1)]
-        pts = pts[roi_mask(pts, parse_roi(ROI), scene.T_base_camera)]
+        frame = pts[np.isfinite(pts).all(axis=1)]
+        pts = frame[roi_mask(frame, parse_roi(ROI), scene.T_base_camera)]
         specs = parse_templates(SPECS)
-        found = find_cartons(pts, specs).cartons
+        found = find_cartons(pts, specs, frame=frame).cartons  # as locate calls it
         poses = [(specs[f.spec].name, scene.T_base_camera @ f.T_camera_bag) for f in found]
     wall, cpu = (time.perf_counter() - w0) * 1000.0, (time.process_time() - c0) * 1000.0
     row = {"seed": seed, "wall_ms": wall, "cpu_ms": cpu, "reported": len(poses)}

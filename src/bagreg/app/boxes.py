@@ -15,7 +15,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from bagreg.app.footprints import DIP, Candidate, Footprint
+from bagreg.app.footprints import DIP, Candidate, Footprint, view_of
 from bagreg.app.instances_search import search
 from bagreg.app.support import SupportPlane, choose_support
 from bagreg.app.templates import TemplateSpec
@@ -87,11 +87,17 @@ def _pose(
 
 
 def find_cartons(
-    points: np.ndarray, specs: list[TemplateSpec], support: SupportPlane | None = None
+    points: np.ndarray,
+    specs: list[TemplateSpec],
+    support: SupportPlane | None = None,
+    frame: np.ndarray | None = None,
 ) -> CartonSearch:
     """The cartons of the box ``specs`` among camera-frame ``points`` ``(N, 3)`` (finite; the
     ROI's points when one is set), best first. ``support``: the plane they stand on (chosen
-    among the parallel planes in view when not given)."""
+    among the parallel planes in view when not given). ``frame``: all the frame's points,
+    whose rays tell the camera's view (``footprints.view_of``): a carton cut by its border
+    is then fitted on its part in view. Without it everything is taken as in view (the
+    points may be an ROI's, whose rays end at the ROI, not at the frame's border)."""
     fps = [footprint_of(s) for s in specs]
     if support is None:
         support = choose_support(points, [s.height for s in specs])
@@ -100,7 +106,8 @@ def find_cartons(
     pts_s = points @ T_sc[:3, :3].T + T_sc[:3, 3]
     from bagreg.app.support import plane_noise
 
-    res = search(pts_s, fps, noise=plane_noise(points, support.normal, support.offset))
+    view = None if frame is None else view_of(frame, T_cs)
+    res = search(pts_s, fps, noise=plane_noise(points, support.normal, support.offset), view=view)
     found = []
     for c in res.found:
         fp = fps[c.template]
@@ -237,17 +244,19 @@ def locate_cartons(
     depth_index: FreeSpace,
     limits: CartonLimits,
     tool_yaw_deg: float,
+    frame: np.ndarray | None = None,
 ) -> CartonsResult:
     """The cartons of box ``specs`` in camera-frame ``points`` ``(N, 3)`` as ``locate``
     reports packages: poses in the frame of ``T_frame_camera`` (of each carton's equivalent
-    poses the one nearest the tool's yaw), grasps on the top face's centre, checks."""
+    poses the one nearest the tool's yaw), grasps on the top face's centre, checks.
+    ``frame``: all the frame's points (``find_cartons``)."""
     import time
 
     from bagreg.app.results import LocatedBag, Rejected
     from bagreg.app.templates import grasp, pose_nearest_tool
 
     t0 = time.perf_counter()
-    res = find_cartons(points, specs)
+    res = find_cartons(points, specs, frame=frame)
     t1 = time.perf_counter()
     from bagreg.app.support import NOISE_INLIERS, plane_noise
 

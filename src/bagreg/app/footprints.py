@@ -57,6 +57,17 @@ MIN_VALID = 0.7
 #: an invalid cell within this many cells of a valid one was in sight (a dropout or a
 #: shadow at a gap: half the evidence of an edge); beyond it, unseen (no evidence)
 SEEN_RADIUS = 2
+#: a footprint cut by the frame's border is scored on its part in view (``View``) when at
+#: least this fraction of its core is in view (a package counts as visible in the reports
+#: from half its top in view, and the core is the footprint less ``CORE_MARGIN``) ...
+MIN_IN_VIEW = 0.4
+#: the view is taken as ending this far (metres) inside the frame's border: a cell astride
+#: it is partly unseen, and a stereo camera's outermost columns are smeared (the valley
+#: between two cartons fades there: seed 17 of the stereo carton scenes)
+VIEW_BORDER = 0.015
+#: ... on the sides with at least this much of their length in view (metres; a side mostly
+#: beyond the border still says where the footprint is wrong), at least two of them
+SIDE_IN_VIEW = 0.04
 
 
 class HeightMap(NamedTuple):
@@ -121,6 +132,49 @@ class Candidate(NamedTuple):
         d = xy - np.array([self.x, self.y])
         u, v = d @ np.array([c, s]), d @ np.array([-s, c])
         return (np.abs(u) <= fp.length / 2 + margin) & (np.abs(v) <= fp.width / 2 + margin)
+
+
+class View(NamedTuple):
+    """What the camera saw: the bounds of its rays' ``x/z`` and ``y/z`` (camera frame) over
+    the frame's points (a pinhole frame's rays fill a rectangle of them), and the support
+    frame's pose in the camera frame. A package cut by the frame's border is scored on its
+    part in view: its top beyond the border, and the strips there, say nothing."""
+
+    bounds: tuple[float, float, float, float]  # x/z min, max, y/z min, max
+    T_camera_support: np.ndarray
+
+    def sees(self, xyz: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """``(N,)`` bool: which support-frame points ``(N, 3)`` lie in view, at least
+        ``margin`` metres (at their depth) inside its border."""
+        T = self.T_camera_support
+        pc = xyz @ T[:3, :3].T + T[:3, 3]
+        z = pc[:, 2]
+        ok = z > 1e-6
+        zs = np.where(ok, z, 1.0)
+        u, v, m = pc[:, 0] / zs, pc[:, 1] / zs, margin / zs
+        u0, u1, v0, v1 = self.bounds
+        return ok & (u >= u0 + m) & (u <= u1 - m) & (v >= v0 + m) & (v <= v1 - m)
+
+    def map(self, hm: HeightMap, height: float) -> np.ndarray:
+        """``(R, C)`` bool: the cells of ``hm`` whose centres, ``height`` over the support
+        plane, lie in view ``VIEW_BORDER`` inside its border."""
+        r, c = hm.height.shape
+        j, i = np.meshgrid(np.arange(c), np.arange(r))
+        xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+        xyz = np.column_stack([xy, np.full(len(xy), height)])
+        return self.sees(xyz, VIEW_BORDER).reshape(r, c)
+
+
+def view_of(points: np.ndarray, T_camera_support: np.ndarray) -> View | None:
+    """The ``View`` of a frame's camera-frame points ``(N, 3)`` (``None`` when none lies in
+    front of the camera)."""
+    z = points[:, 2]
+    front = z > 1e-6
+    if not front.any():
+        return None
+    u, v = points[front, 0] / z[front], points[front, 1] / z[front]
+    bounds = (float(u.min()), float(u.max()), float(v.min()), float(v.max()))
+    return View(bounds, np.asarray(T_camera_support, np.float64))
 
 
 def height_map(points: np.ndarray, cell: float = CELL) -> HeightMap:
@@ -238,7 +292,12 @@ def _integral(m: np.ndarray, pad: int) -> np.ndarray:
 
 
 def score_maps(
-    top: np.ndarray, valid: np.ndarray, edge: np.ndarray, fp: Footprint, cell: float
+    top: np.ndarray,
+    valid: np.ndarray,
+    edge: np.ndarray,
+    fp: Footprint,
+    cell: float,
+    view: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(R, C)`` the score ``edge - FILL_WEIGHT * deficit`` of the axis-aligned footprint
     (length along columns) indexed by each cell ``(r, c)`` (``coarse_candidates`` says where
@@ -246,12 +305,19 @@ def score_maps(
     1 on a valid cell not on top, 1/2 on an invalid one within sight of valid ones, 0 on top
     or unseen). ``edge``: the mean of the two lowest of the four strips' just outside the
     sides; ``deficit``: the fraction of the core's valid cells not on top. ``-inf`` where
-    too little of the core is valid."""
+    too little of the core is valid.
+
+    ``view``: the fraction of each cell in the camera's view (``View.map``; ``edge`` must be
+    0 outside it). A footprint cut by the border is then scored on its part in view: valid
+    over ``MIN_VALID`` of its core in view (and ``MIN_IN_VIEW`` of its core in view), each
+    strip's edge over its cells in view, the strips with less than ``SIDE_IN_VIEW`` of
+    their length in view left out (at least two must be left)."""
     L, W = round(fp.length / cell), round(fp.width / cell)
     m, w = round(CORE_MARGIN / cell), max(1, round(STRIP / cell))
     pad = L // 2 + w + 1
     size = top.shape[0]
     It, Iv, Ie = _integral(top, pad), _integral(valid, pad), _integral(edge, pad)
+    Ii = None if view is None else _integral(view, pad)
     lr, lc = -(W // 2), -(L // 2)  # the footprint spans rows [r + lr, r + lr + W), cols ...
     core = ((lr + m, lr + W - m), (lc + m, lc + L - m))
     core_area = (W - 2 * m) * (L - 2 * m)
@@ -263,16 +329,30 @@ def score_maps(
         ((lr, lr + W), (lc + L, lc + L + w)),
     ]
     edges = []
+    in_view_sides = 0
     for rows, cols in sides:
         area = (rows[1] - rows[0]) * (cols[1] - cols[0])
-        edges.append(_box_sums(Ie, pad, size, rows, cols) / area)
+        e = _box_sums(Ie, pad, size, rows, cols)
+        if Ii is None:
+            edges.append(e / area)
+            continue
+        seen = _box_sums(Ii, pad, size, rows, cols)
+        ok = seen >= SIDE_IN_VIEW / cell * w
+        in_view_sides = in_view_sides + ok
+        # a side out of view is no evidence either way: 1, never among the two lowest
+        # while two sides are in view
+        edges.append(np.where(ok, e / np.maximum(seen, 1e-6), 1.0))
     # the two lowest of the four sides (a sorting network: np.sort is ~10x slower here)
     a, b = np.minimum(edges[0], edges[1]), np.maximum(edges[0], edges[1])
     c, d = np.minimum(edges[2], edges[3]), np.maximum(edges[2], edges[3])
     lowest, second = np.minimum(a, c), np.minimum(np.maximum(a, c), np.minimum(b, d))
     with np.errstate(invalid="ignore", divide="ignore"):
         score = 0.5 * (lowest + second) - FILL_WEIGHT * (1.0 - t / v)
-    return np.where(v >= MIN_VALID * core_area, score, -np.inf)
+    if Ii is None:
+        return np.where(v >= MIN_VALID * core_area, score, -np.inf)
+    in_view = _box_sums(Ii, pad, size, *core)
+    ok = (v >= MIN_VALID * in_view) & (in_view >= MIN_IN_VIEW * core_area)
+    return np.where(ok & (in_view_sides >= 2), score, -np.inf)
 
 
 def _pool(m: np.ndarray, k: int) -> np.ndarray:
@@ -296,21 +376,32 @@ def coarse_candidates(
     hm: HeightMap,
     fps: list[Footprint],
     workers: int = 1,
+    views: list[np.ndarray] | None = None,
 ) -> list[_Coarse]:
     """For each top mask and its footprint, the local maxima over ``MIN_SCORE`` of the coarse
     score over positions and yaws (``YAW_STEP`` apart over the footprint's turn). The maps
-    are turned together, once per yaw; the yaws run on ``workers`` threads."""
+    are turned together, once per yaw; the yaws run on ``workers`` threads. ``views``: for
+    each top mask, the cells in the camera's view at its height (``View.map``), or ``None``
+    (everything in view)."""
     from scipy import ndimage
 
     seen = ndimage.binary_dilation(valid, iterations=SEEN_RADIUS)
     half_seen = 0.5 * (seen.astype(np.float32) + valid)
     maps = [_pool(valid, COARSE)]
-    for top in tops:
-        maps += [_pool(top, COARSE), _pool(half_seen - top, COARSE)]  # see ``score_maps``
+    per = 2 if views is None else 3  # maps per top: top, edge (see ``score_maps``), view
+    for k, top in enumerate(tops):
+        if views is None:
+            maps += [_pool(top, COARSE), _pool(half_seen - top, COARSE)]
+        else:
+            maps += [
+                _pool(top, COARSE),
+                _pool((half_seen - top) * views[k], COARSE),
+                _pool(views[k], COARSE),
+            ]
     maps = np.stack(maps).astype(np.float32)
     cell = COARSE * hm.cell
     # only where top cells are, and a footprint around them, can a footprint score
-    rows, cols = np.nonzero(maps[1::2].max(axis=0) > 0)
+    rows, cols = np.nonzero(maps[1::per].max(axis=0) > 0)
     empty = _Coarse(*(np.zeros(0) for _ in range(4)))
     if len(rows) == 0:
         return [empty for _ in tops]
@@ -326,7 +417,9 @@ def coarse_candidates(
             if yaw >= np.radians(fp.turns) - 1e-9:
                 got.append(None)
                 continue
-            s = score_maps(rot[2 * k + 1], rot[0], rot[2 * k + 2], fp, cell)
+            at = per * k + 1
+            view = None if views is None else rot[at + 2]
+            s = score_maps(rot[at], rot[0], rot[at + 1], fp, cell, view)
             nms = max(3, round(0.25 * fp.width / cell) | 1)
             peak = (s >= COARSE_MIN_SCORE) & (
                 s == ndimage.maximum_filter(s, size=nms, mode="constant", cval=-np.inf)

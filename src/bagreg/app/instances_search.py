@@ -18,13 +18,16 @@ from bagreg.app.footprints import (
     CORE_MARGIN,
     DIP,
     FILL_WEIGHT,
+    MIN_IN_VIEW,
     MIN_VALID,
     OVERLAP_SHRINK,
     SEEN_RADIUS,
+    SIDE_IN_VIEW,
     STRIP,
     Candidate,
     Footprint,
     HeightMap,
+    View,
     coarse_candidates,
     dip_mask,
     height_map,
@@ -80,6 +83,17 @@ OUTLINE_SIZE_TOL = 0.01
 #: ... measured apart only where each end and side has outline points along this fraction
 #: of its length
 OUTLINE_APART = 0.3
+#: a candidate is cut by the frame's border when less than this fraction of its footprint
+#: lies in view (a tenth cut off moves its top cells' centroid 2 cm on a 0.4 m carton,
+#: within what ``fit_outline`` corrects)
+CUT_IN_VIEW = 0.9
+#: a cut candidate, weakly held by its part in view, competes with this many other coarse
+#: candidates of its template on the same carton (other yaws), the best-scoring kept; and
+#: where another template's scores within ``CUT_AMBIGUOUS`` of it on the same carton, its
+#: part in view fits either size and neither is reported
+CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
+#: a cut candidate's outline must run along this fraction of each side's part in view
+CUT_COVER = 0.6
 
 
 def overlapping(
@@ -113,15 +127,24 @@ def overlapping(
 
 
 def score_at(
-    cand: Candidate, fp: Footprint, hm: HeightMap, top: np.ndarray, edge: np.ndarray
+    cand: Candidate,
+    fp: Footprint,
+    hm: HeightMap,
+    top: np.ndarray,
+    edge: np.ndarray,
+    view: np.ndarray | None = None,
 ) -> float:
     """``score_maps``' score of one footprint at ``cand``'s pose, on the full-resolution
-    ``top`` (bool) and ``edge`` (float, as ``score_maps``') maps, sampled every cell."""
+    ``top`` (bool) and ``edge`` (float, as ``score_maps``') maps, sampled every cell; with
+    ``view`` (bool, the cells in view; ``edge`` 0 outside it), on its part in view as
+    ``score_maps`` scores it."""
     c, s = np.cos(cand.yaw), np.sin(cand.yaw)
     R = np.array([[c, s], [-s, c]])  # footprint (u, v) -> support (x, y): p = (u, v) @ R
 
-    def look(u: np.ndarray, v: np.ndarray, m: np.ndarray) -> np.ndarray:
+    def look(u: np.ndarray, v: np.ndarray, m: np.ndarray | None) -> np.ndarray:
         xy = np.stack([u.ravel(), v.ravel()], axis=1) @ R + [cand.x, cand.y]
+        if m is None:  # everything in view
+            return np.ones(len(xy))
         rc = hm.cell_of(xy)
         ok = (rc >= 0).all(axis=1) & (rc[:, 0] < m.shape[0]) & (rc[:, 1] < m.shape[1])
         out = np.zeros(len(xy), dtype=float)
@@ -133,17 +156,24 @@ def score_at(
         np.arange(-hl + CORE_MARGIN, hl - CORE_MARGIN, step) + step / 2,
         np.arange(-hw + CORE_MARGIN, hw - CORE_MARGIN, step) + step / 2,
     )
-    t, val = look(u, v, top), look(u, v, np.isfinite(hm.height))
-    if val.sum() < MIN_VALID * val.size:
+    t, val, seen = look(u, v, top), look(u, v, np.isfinite(hm.height)), look(u, v, view)
+    if val.sum() < MIN_VALID * seen.sum() or seen.mean() < MIN_IN_VIEW:
         return -np.inf
     off = np.arange(0.0, STRIP, step) + step / 2
     along_l, along_w = np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2
     sides = []
     for sign in (-1.0, 1.0):
         a, o = np.meshgrid(along_l, sign * (hw + off))
-        sides.append(look(a, o, edge).mean())
+        strips = [(a, o)]
         o, a = np.meshgrid(sign * (hl + off), along_w)
-        sides.append(look(o, a, edge).mean())
+        strips.append((o, a))
+        for uu, vv in strips:
+            in_view = look(uu, vv, view)
+            # a side out of view says nothing
+            if in_view.sum() >= SIDE_IN_VIEW / step * len(off):
+                sides.append(look(uu, vv, edge).sum() / in_view.sum())
+    if len(sides) < 2:
+        return -np.inf
     lowest = np.sort(sides)[:2].mean()
     return float(lowest - FILL_WEIGHT * (1.0 - t.sum() / val.sum()))
 
@@ -227,6 +257,7 @@ def refine(
     grad: Gradients,
     cells: TopCells,
     regions: np.ndarray | None = None,
+    cut: bool = False,
 ) -> Candidate:
     """``cand`` with its centre at the centroid of its top cells (those inside it within
     ``DIP`` of its top's plane: a carton's top less its rounded edges is symmetric about its
@@ -238,9 +269,13 @@ def refine(
     region under the candidate's core has about a footprint's area (dips or drops all round
     it: an isolated carton, or one whose gaps show), the start is that region's centroid and
     major axis: the coarse search's yaw can be well off on such a carton, whose score barely
-    changes with yaw."""
+    changes with yaw.
+
+    ``cut``: the candidate is cut by the frame's border; its top cells in view are not
+    symmetric about its centre, so it keeps its centre (only its yaw and top plane are
+    refined; ``fit_outline`` then fits the sides in view)."""
     fixed_yaw = False
-    if regions is not None:
+    if regions is not None and not cut:
         start = _region_start(cand, fp, hm, regions)
         fixed_yaw, cand = start is not cand, start
     near = np.hypot(*(cells.xy - [cand.x, cand.y]).T) <= np.hypot(fp.length, fp.width) / 2 + 0.05
@@ -255,8 +290,10 @@ def refine(
         inside &= np.abs(z - cand.top_height(xy)) <= DIP
         if inside.sum() < 10:
             return cand
-        cx, cy = xy[inside].mean(axis=0)
-        cand = _top_plane(cand._replace(x=float(cx), y=float(cy)), xy[inside], z[inside])
+        if not cut:
+            cx, cy = xy[inside].mean(axis=0)
+            cand = cand._replace(x=float(cx), y=float(cy))
+        cand = _top_plane(cand, xy[inside], z[inside])
         if fixed_yaw:  # the region's own yaw: the edges' gradients would only blur it
             continue
         yaw = _edge_yaw(cand, fp, hm, grad)
@@ -306,14 +343,20 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
 
 
 def outline_points(
-    cand: Candidate, fp: Footprint, hm: HeightMap, dips: np.ndarray, band: float
+    cand: Candidate,
+    fp: Footprint,
+    hm: HeightMap,
+    dips: np.ndarray,
+    band: float,
+    view: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(K, 2)`` support-frame points of the outline of ``cand``'s own top region: the
     connected cells within ``band`` of its top plane and not in ``dips`` (``_own_top``)
     under its core, holes filled; the points are the cell edges between the region and what
     is not top (a dip, a drop, a dropout beside the carton), within ``OUTLINE_REACH`` of its
     footprint. Where the region runs on past that (a neighbour at the same height with no
-    dip between them) that side has no points."""
+    dip between them) that side has no points; nor where it meets the frame's border
+    (``view``: the cells in view; the region's edge there is the border's, not its own)."""
     from scipy import ndimage
 
     half = np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH
@@ -324,6 +367,9 @@ def outline_points(
     if (hi - lo < 3).any():
         return none
     win = own[lo[0] : hi[0], lo[1] : hi[1]]
+    seen = None if view is None else view[lo[0] : hi[0], lo[1] : hi[1]]
+    if seen is not None:  # a region joined to another along the border is two
+        win = win & seen
     i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
     flat = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
     lab, n = ndimage.label(win)
@@ -336,6 +382,8 @@ def outline_points(
     for axis in (0, 1):  # neighbours along rows (y), then along columns (x)
         for step in (-1, 1):
             edge = region & ~np.roll(region, -step, axis=axis) & reach
+            if seen is not None:  # what lies beyond is in view
+                edge &= np.roll(seen, -step, axis=axis)
             border = [slice(None), slice(None)]  # the window's border is no outline
             border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
             edge[tuple(border)] = False
@@ -346,7 +394,13 @@ def outline_points(
 
 
 def fit_outline(
-    cand: Candidate, fp: Footprint, hm: HeightMap, dips: np.ndarray, band: float
+    cand: Candidate,
+    fp: Footprint,
+    hm: HeightMap,
+    dips: np.ndarray,
+    band: float,
+    view: np.ndarray | None = None,
+    cut: bool = False,
 ) -> Candidate | None:
     """``cand`` moved and turned so that its footprint, inset on its ends and on its sides
     (the rounded top edges), fits its top's outline (``outline_points``): least squares over
@@ -362,10 +416,17 @@ def fit_outline(
     cartons). ``None`` when the outline is another size's: inset past ``OUTLINE_MAX_INSET``
     (a smaller carton) or out past ``OUTLINE_REACH`` (a larger one), or its two insets
     differing by more than ``OUTLINE_SIZE_TOL`` (a carton's edges are rounded alike all
-    round; a carton 5 cm shorter is not)."""
-    q = outline_points(cand, fp, hm, dips, band)
+    round; a carton 5 cm shorter is not).
+
+    ``cut``: the carton is cut by the frame's border (``view``: the cells in view, whose
+    border is no outline). Its centre then rests on its outline alone, so ``None`` where
+    fewer than three sides are seen: a corner's two sides say nothing of its size, nor
+    where it is along a side they do not show; nor where the fit turns it past ``REFINE_YAW``
+    (its start was a wrong yaw the part in view could not rule out)."""
+    q = outline_points(cand, fp, hm, dips, band, view)
+    unfit = None if cut else cand
     if len(q) < 3 * OUTLINE_MIN_POINTS:
-        return cand
+        return unfit
     p = np.array([cand.x, cand.y, cand.yaw, 0.0, 0.0])
     keep = np.ones(len(q), dtype=bool)
     apart = False
@@ -385,7 +446,7 @@ def fit_outline(
         sides = [(use & ~on_u & (v > 0)).sum(), (use & ~on_u & (v < 0)).sum()]
         enough = [k >= OUTLINE_MIN_POINTS for k in ends + sides]
         if sum(enough) < 3:
-            return cand
+            return unfit
         # both ends and both sides seen along a good part of them: their insets are measured
         # apart (a side seen over a few cells, beside a dropout, says little of its inset)
         span = np.array([fp.width, fp.width, fp.length, fp.length]) / hm.cell
@@ -397,21 +458,82 @@ def fit_outline(
             np.stack([-su * c, -su * s, su * v, one, zero], axis=1),
             np.stack([sv * s, -sv * c, -sv * u, zero, one], axis=1),
         )[use]
-        if not apart:  # one inset for all
+        if apart:
+            step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
+        else:  # one inset for all
             J = np.column_stack([J[:, :3], J[:, 3] + J[:, 4]])
             p[3] = p[4] = 0.5 * (p[3] + p[4])
-        step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
-        p = p + (step if apart else np.append(step, step[3]))
+            step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
+            step = np.append(step, step[3])
+        p = p + step
         if it >= 2 and np.abs(step[:3]).max() < 1e-4:
             break
     moved = np.hypot(p[0] - cand.x, p[1] - cand.y)
-    if moved > OUTLINE_MAX_MOVE or abs(p[2] - cand.yaw) > np.radians(OUTLINE_MAX_TURN):
-        return cand
+    # a cut carton's outline, a part of it, may only correct what the refinement would
+    turn = REFINE_YAW if cut else OUTLINE_MAX_TURN
+    if moved > OUTLINE_MAX_MOVE or abs(p[2] - cand.yaw) > np.radians(turn):
+        return unfit
     if apart and abs(p[3] - p[4]) > OUTLINE_SIZE_TOL:
         return None
     if not ((p[3:] >= -OUTLINE_REACH) & (p[3:] <= OUTLINE_MAX_INSET)).all():
         return None
+    if cut and view is not None and not _outline_covers(q, p, fp, hm, view):
+        return None
     return cand._replace(x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
+
+
+def _outline_covers(
+    q: np.ndarray, p: np.ndarray, fp: Footprint, hm: HeightMap, view: np.ndarray
+) -> bool:
+    """Whether the outline points ``q`` ``(K, 2)`` lie along (within ``OUTLINE_OUTLIER``)
+    ``CUT_COVER`` of the part in ``view`` of each side of the fitted footprint ``p`` (``x, y,
+    yaw, end inset, side inset``) that has ``SIDE_IN_VIEW`` of its length in view, corners
+    left out: a cut carton's part in view has its own outline all along it, while a pose
+    turned off it (a quarter turn, or the few degrees of a coarse yaw) crosses it."""
+    c, s = np.cos(p[2]), np.sin(p[2])
+    d = q - p[:2]
+    u, v = d @ [c, s], d @ [-s, c]
+    a, b = fp.length / 2 - p[3], fp.width / 2 - p[4]
+    step = hm.cell
+    for across, half, off, pos in ((u, b, a, v), (u, b, -a, v), (v, a, b, u), (v, a, -b, u)):
+        # along the side at ``off`` on the ``across`` axis, running along ``pos``
+        t = np.arange(-half + OUTLINE_CORNER, half - OUTLINE_CORNER, step) + step / 2
+        if across is u:  # an end
+            xy = np.column_stack([np.full_like(t, off), t])
+        else:
+            xy = np.column_stack([t, np.full_like(t, off)])
+        xy = xy @ np.array([[c, s], [-s, c]]) + p[:2]
+        rc = hm.cell_of(xy)
+        ok = (rc >= 0).all(axis=1) & (rc[:, 0] < view.shape[0]) & (rc[:, 1] < view.shape[1])
+        seen = np.zeros(len(t), dtype=bool)
+        seen[ok] = view[rc[ok, 0], rc[ok, 1]]
+        if seen.sum() * step < SIDE_IN_VIEW:
+            continue
+        on = (np.abs(across - off) <= OUTLINE_OUTLIER) & (np.abs(pos) < half - OUTLINE_CORNER)
+        bins = np.floor((pos[on] + half - OUTLINE_CORNER) / step).astype(int)
+        bins = np.unique(bins[(bins >= 0) & (bins < len(t))])
+        if seen[bins].sum() < CUT_COVER * seen.sum():
+            return False
+    return True
+
+
+def cut_by_view(cand: Candidate, fp: Footprint, view: View | None) -> bool:
+    """Whether less than ``CUT_IN_VIEW`` of ``cand``'s footprint (at its top's height) lies
+    in ``view`` (``None``: all in view)."""
+    if view is None:
+        return False
+    u, v = (
+        g.ravel()
+        for g in np.meshgrid(
+            np.linspace(-fp.length / 2, fp.length / 2, 9),
+            np.linspace(-fp.width / 2, fp.width / 2, 9),
+        )
+    )
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    xyz = np.column_stack(
+        [cand.x + c * u - s * v, cand.y + s * u + c * v, np.full(len(u), cand.z_top)]
+    )
+    return bool(view.sees(xyz).mean() < CUT_IN_VIEW)
 
 
 def _own_top(
@@ -479,10 +601,13 @@ def search(
     cell: float = CELL,
     workers: int = 2,
     noise: float = 0.0,
+    view: View | None = None,
 ) -> SearchResult:
     """The cartons of ``footprints`` among support-frame points ``(N, 3)`` (z: height over
     the support plane; only points above it matter), best first. ``noise``: the frame's depth
-    noise (metres, ``support.plane_noise``), which widens the refined top's band."""
+    noise (metres, ``support.plane_noise``), which widens the refined top's band. ``view``:
+    the camera's view (``footprints.view_of``); cartons cut by its border are then scored
+    and fitted on their part in view (without it, all the map is taken as in view)."""
     # the support plane itself stays in the map: beside a carton it is a drop (an edge)
     pts = points_support[points_support[:, 2] > -BELOW_SUPPORT]
     if len(pts) < 3:
@@ -506,15 +631,24 @@ def search(
     seen = ndimage.binary_dilation(valid, iterations=SEEN_RADIUS)
     half_seen = 0.5 * (seen.astype(float) + valid)
     pool = []  # (score, x, y, yaw, template, layer)
-    tops, keys, fps = {}, [], []
+    tops, keys, fps, views = {}, [], [], {}
     for t, fp in enumerate(footprints):
         for k, m in _layers(hm, fp, dips):
             tops[t, k] = (m, _cell_centres(hm, m))
             keys.append((t, k))
             fps.append(fp)
+            if view is not None:  # the cells in view at the layer's top
+                views[t, k] = view.map(hm, k * fp.height)
     if not keys:  # nothing at any template's height
         return SearchResult([], hm, 0)
-    coarse = coarse_candidates([tops[key][0] for key in keys], valid, hm, fps, workers)
+    coarse = coarse_candidates(
+        [tops[key][0] for key in keys],
+        valid,
+        hm,
+        fps,
+        workers,
+        None if view is None else [views[key] for key in keys],
+    )
     for (t, k), co in zip(keys, coarse, strict=True):
         n = len(co.score)
         pool.append(np.stack([co.score, co.x, co.y, co.yaw, np.full(n, t), np.full(n, k)], 1))
@@ -531,17 +665,26 @@ def search(
 
     def examine(i: int) -> Candidate | None:
         """Coarse candidate ``i`` refined, fitted to its outline and re-scored on its own
-        top (``None``: it does not look like its template's carton)."""
+        top (``None``: it does not look like its template's carton). One that ends up cut
+        by the frame's border is placed again as a cut one."""
         s, x, y, yaw, t, k = cands[i]
         t, k = int(t), int(k)
         fp = footprints[t]
-        c = Candidate(t, float(x), float(y), float(yaw), float(k * fp.height), k, float(s))
-        m, cells = tops[t, k]
+        start = Candidate(t, float(x), float(y), float(yaw), float(k * fp.height), k, float(s))
         if (t, k) not in regions:
-            regions[t, k] = ndimage.label(m)[0]
-        c = refine(c, fp, hm, grad, cells, regions[t, k])
-        fitted = fit_outline(c, fp, hm, dips, band)
-        if fitted is None:  # its outline is another size's
+            regions[t, k] = ndimage.label(tops[t, k][0])[0]
+        cut = cut_by_view(start, fp, view)
+        c = place(start, fp, cut)
+        if c is not None and not cut and cut_by_view(c, fp, view):
+            c = place(start, fp, True)
+        return c
+
+    def place(start: Candidate, fp: Footprint, cut: bool) -> Candidate | None:
+        t, k = start.template, start.layer
+        seen = views.get((t, k))
+        c = refine(start, fp, hm, grad, tops[t, k][1], regions[t, k], cut)
+        fitted = fit_outline(c, fp, hm, dips, band, seen, cut)
+        if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             return None
 
         # scored against its own top: the cells within ``band`` of its fitted top plane
@@ -550,11 +693,15 @@ def search(
         # look like top and its true pose scores ~0)
         def fine(c: Candidate) -> float:
             own = _own_top(c, fp, hm, dips, band)
-            return score_at(c, fp, hm, own, half_seen - own)
+            if seen is None:
+                return score_at(c, fp, hm, own, half_seen - own)
+            return score_at(c, fp, hm, own, (half_seen - own) * seen, seen)
 
-        # the outline's pose where it scores at least as well (where a side's outline is a
-        # neighbour's, joined to it, the fit can slide off)
+        if cut:  # its outline's pose: the refinement kept the coarse centre
+            c = fitted
         score = fine(c)
+        # else the outline's pose where it scores at least as well (where a side's outline
+        # is a neighbour's, joined to it, the fit can slide off)
         if fitted is not c:
             moved = fine(fitted)
             if moved >= score:
@@ -583,6 +730,15 @@ def search(
         i = int(np.flatnonzero(alive)[0])
         alive[i] = False
         c = examine(i)
+        if c is not None and cut_by_view(c, footprints[c.template], view):
+            fp = footprints[c.template]
+            near = alive & (cands[:, 4] == c.template)
+            near &= overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
+            for j in np.flatnonzero(near)[:CUT_RIVALS]:
+                alive[j] = False
+                r = examine(int(j))
+                if r is not None and r.score > c.score and same_carton(r, c):
+                    c = r
         if c is None or clashes(c):
             continue
         # mixed pallets: the other templates' best candidates on the same carton compete
@@ -592,15 +748,24 @@ def search(
         rivals &= overlapping(
             c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
         )
+        ambiguous = False
         for t in np.unique(cands[rivals, 4]):
             j = int(np.flatnonzero(rivals & (cands[:, 4] == t))[0])
             alive[j] = False
             r = examine(j)
             if r is None or not same_carton(r, c) or clashes(r):
                 continue
+            # cut by the frame's border, a carton whose part in view two sizes explain is
+            # either (its far end unseen): neither is reported
+            cut = cut_by_view(c, footprints[c.template], view)
+            cut |= cut_by_view(r, footprints[r.template], view)
+            ambiguous |= cut and abs(r.score - c.score) < CUT_AMBIGUOUS
             if explains(r) > explains(c):
                 c = r
-        found.append(c)
         fp = footprints[c.template]
+        if ambiguous:  # its candidates are spent; the cartons beside it stay alive
+            alive &= ~overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
+            continue
+        found.append(c)
         alive &= ~overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
     return SearchResult(found, hm, considered)

@@ -69,7 +69,7 @@ def _cartons(pts: np.ndarray, cand: np.ndarray, boxes: list[TemplateSpec], T_fc,
         cfg.min_in_view,
         FREE_SPACE_MARGIN,
     )
-    return locate_cartons(cand, boxes, T_fc, index, limits, cfg.tool_yaw_deg)
+    return locate_cartons(cand, boxes, T_fc, index, limits, cfg.tool_yaw_deg, pts)
 
 
 def locate_packages(

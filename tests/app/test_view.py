@@ -1,0 +1,106 @@
+"""Cartons cut by the frame's border (``footprints.View``, ``instances_search.search``), on
+frames made here: a pinhole camera 2 m over a deck, looking straight down, a carton with
+rounded edges part way out of the image."""
+
+import numpy as np
+import pytest
+
+from bagreg.app.boxes import find_cartons
+from bagreg.app.footprints import Footprint, View, view_of
+from bagreg.app.instances_search import search
+from bagreg.app.templates import box_spec
+
+FX, CX, CY, WIDTH, HEIGHT = 600.0, 319.5, 239.5, 640, 480
+CAMERA = 2.0  # metres over the deck
+#: the support frame (z up, the deck at 0) in the camera frame: looking straight down
+T_CS = np.array([[1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, -1.0, CAMERA], [0, 0, 0, 1.0]])
+L, W, H = 0.40, 0.30, 0.20
+#: the image's right border at the carton's top, support-frame x
+BORDER = (WIDTH - 1 - CX) / FX * (CAMERA - H)
+
+
+def _frame(cartons: list[tuple[float, float, float, float, float]]) -> np.ndarray:
+    """The camera-frame points ``(N, 3)`` of the deck and cartons ``(x, y, yaw_deg, length,
+    width)`` (``H`` tall, their top edges falling 15 mm over their last 12 mm), one per
+    pixel: each ray meets the tops' plane, else a carton's wall on its way down (in 2 mm
+    steps), else the deck."""
+    u, v = np.meshgrid(np.arange(WIDTH), np.arange(HEIGHT))
+    ray = np.stack([(u - CX) / FX, (v - CY) / FX, np.ones(u.shape)], axis=-1).reshape(-1, 3)
+
+    def edge(depth: np.ndarray) -> np.ndarray:  # (N,) distance inside the nearest footprint
+        xs, ys = ray[:, 0] * depth, -ray[:, 1] * depth  # support frame
+        best = np.full(len(ray), -np.inf)
+        for x, y, yaw, length, width in cartons:
+            c, s = np.cos(np.radians(yaw)), np.sin(np.radians(yaw))
+            du, dv = (xs - x) * c + (ys - y) * s, -(xs - x) * s + (ys - y) * c
+            best = np.maximum(best, np.minimum(length / 2 - np.abs(du), width / 2 - np.abs(dv)))
+        return best
+
+    depth = np.full(len(ray), CAMERA)  # the deck
+    e = edge(np.full(len(ray), CAMERA - H))
+    top = e >= 0
+    depth[top] = CAMERA - H + 0.015 * np.clip(1 - e[top] / 0.012, 0, 1)
+    open_ = ~top
+    for d in np.arange(CAMERA - H + 0.002, CAMERA, 0.002):  # the walls
+        hit = open_ & (edge(np.full(len(ray), d)) >= 0)
+        depth[hit] = d
+        open_ &= ~hit
+    return ray * depth[:, None]
+
+
+def test_view_of_a_frame_is_its_rays_bounds():
+    pts = _frame([])
+    view = view_of(pts, T_CS)
+    assert view.bounds == pytest.approx(
+        (-CX / FX, (WIDTH - 1 - CX) / FX, -CY / FX, (HEIGHT - 1 - CY) / FX)
+    )
+    # the deck's corner is in view, and a point past the right border is not; nor is one
+    # on the deck within the border's margin
+    deck = np.array([[0.0, 0.0, 0.0], [BORDER + 0.05, 0.0, H], [CX / FX * CAMERA - 0.005, 0, 0]])
+    assert view.sees(deck, 0.01).tolist() == [True, False, False]
+    assert isinstance(view, View)
+
+
+@pytest.mark.parametrize("out", [0.25, 0.4])
+def test_a_carton_cut_by_the_border_is_placed_by_its_part_in_view(out):
+    """A carton with ``out`` of its length past the right border (its three sides in view)
+    is found where it is, beside one wholly in view."""
+    x = BORDER + (out - 0.5) * L
+    pts = _frame([(x, 0.05, 3.0, L, W), (x - 0.45, 0.0, 0.0, L, W)])
+    res = find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts)
+    near = [f.candidate for f in res.cartons if abs(f.candidate.x - x) < 0.1]
+    assert len(near) == 1
+    # (seen this obliquely, a carton's near wall darkens the cells along its near side: the
+    # whole carton beside it is placed 4 mm off too)
+    assert np.hypot(near[0].x - x, near[0].y - 0.05) < 0.007
+    assert abs(np.degrees(near[0].yaw) % 180 - 3.0) < 0.5
+    whole = [f.candidate for f in res.cartons if abs(f.candidate.x - (x - 0.45)) < 0.1]
+    assert len(whole) == 1 and np.hypot(whole[0].x - (x - 0.45), whole[0].y) < 0.007
+    # without the view (an ROI's points, whose rays end at the ROI) its part in view is
+    # all there is of it, too little of a footprint's core for the search
+    T_sc = np.linalg.inv(T_CS)
+    found = search(pts @ T_sc[:3, :3].T + T_sc[:3, 3], [Footprint(L, W, H)], workers=1).found
+    assert not [c for c in found if abs(c.x - x) < 0.1]
+    assert not [
+        f for f in find_cartons(pts, [box_spec("0.4x0.3x0.2")]).cartons if f.candidate.x > x - 0.1
+    ]
+
+
+def test_a_cut_carton_two_sizes_explain_is_not_reported():
+    """Cut along its length, a 0.4 x 0.3 carton's part in view fits a 0.45 x 0.3 one just as
+    well: neither is reported. With its own size alone it is."""
+    x = BORDER - 0.1  # a quarter of its length out of view
+    pts = _frame([(x, 0.0, 0.0, L, W)])
+    specs = [box_spec("0.4x0.3x0.2"), box_spec("0.45x0.3x0.2")]
+    both = find_cartons(pts, specs, frame=pts)
+    assert not both.cartons
+    one = find_cartons(pts, specs[:1], frame=pts)
+    assert len(one.cartons) == 1
+
+
+def test_a_carton_cut_at_a_corner_is_not_reported():
+    """Only two of its sides in view (the frame's corner cuts it): where it lies along
+    either is unknown."""
+    corner_y = -(HEIGHT - 1 - CY) / FX * (CAMERA - H)  # the bottom border, support y
+    pts = _frame([(BORDER + 0.06, corner_y + 0.05, 0.0, L, W)])
+    assert not find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
