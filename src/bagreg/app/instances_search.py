@@ -194,6 +194,27 @@ class SearchResult(NamedTuple):
     considered: int
 
 
+class Window(NamedTuple):
+    """A rectangle of a height map's cells: ``index``, its ``(rows, cols)`` slices; ``xy``
+    ``(K, 2)``, its cells' support-frame centres (row-major); ``shape``, its rows and cols."""
+
+    index: tuple[slice, slice]
+    xy: np.ndarray
+    shape: tuple[int, int]
+
+
+def window(hm: HeightMap, x: float, y: float, half: float) -> Window:
+    """The cells of ``hm`` within the square ``half`` metres either side of ``(x, y)`` (fewer
+    at the map's edges; none where the square misses it)."""
+    lo = np.maximum(hm.cell_of(np.array([[x - half, y - half]]))[0], 0)
+    hi = np.minimum(hm.cell_of(np.array([[x + half, y + half]]))[0] + 1, hm.height.shape)
+    hi = np.maximum(hi, lo)
+    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
+    xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    index = (slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1])))
+    return Window(index, xy, (int(hi[0] - lo[0]), int(hi[1] - lo[1])))
+
+
 def _cell_centres(hm: HeightMap, mask: np.ndarray) -> TopCells:
     i, j = np.nonzero(mask)
     xy = hm.origin + (np.stack([j, i], axis=1) + 0.5) * hm.cell
@@ -232,14 +253,10 @@ def _edge_yaw(cand: Candidate, fp: Footprint, hm: HeightMap, grad: Gradients) ->
     around ``cand``: the fourfold mean direction of the height gradients on a band about its
     sides that point into it (its own rounded edges and drops, not its neighbours', whose
     gradients point away), weighted by their squared magnitude."""
-    half = np.hypot(fp.length, fp.width) / 2 + EDGE_BAND
-    lo = hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0]
-    hi = hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1
-    lo, hi = np.maximum(lo, 0), np.minimum(hi, hm.height.shape)
-    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
-    xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + EDGE_BAND)
+    xy = w.xy
     band = cand.contains(xy, fp, EDGE_BAND) & ~cand.contains(xy, fp, -EDGE_BAND)
-    gx, gy = grad.gx[i.ravel(), j.ravel()][band], grad.gy[i.ravel(), j.ravel()][band]
+    gx, gy = grad.gx[w.index].ravel()[band], grad.gy[w.index].ravel()[band]
     inward = (gx * (cand.x - xy[band, 0]) + gy * (cand.y - xy[band, 1])) > 0
     gx, gy = gx[inward], gy[inward]
     w = gx**2 + gy**2
@@ -304,13 +321,9 @@ def refine(
 def _region_start(cand: Candidate, fp: Footprint, hm: HeightMap, regions: np.ndarray) -> Candidate:
     """``cand`` moved to the centroid and turned to the major axis of the top region under
     its core, when that region's area is ``REGION_AREA`` of its footprint's (else as it is)."""
-    half = np.hypot(fp.length, fp.width) / 2
-    lo = np.maximum(hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0], 0)
-    hi = np.minimum(hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1, regions.shape)
-    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
-    xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
-    lab = regions[i.ravel(), j.ravel()]
-    core = lab[cand.contains(xy, fp, -CORE_MARGIN) & (lab > 0)]
+    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2)
+    lab = regions[w.index].ravel()
+    core = lab[cand.contains(w.xy, fp, -CORE_MARGIN) & (lab > 0)]
     if len(core) == 0:
         return cand
     own = int(np.bincount(core).argmax())
@@ -359,19 +372,15 @@ def outline_points(
     (``view``: the cells in view; the region's edge there is the border's, not its own)."""
     from scipy import ndimage
 
-    half = np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH
-    own = _own_top(cand, fp, hm, dips, band, 2 * OUTLINE_REACH)
-    lo = np.maximum(hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0], 0)
-    hi = np.minimum(hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1, own.shape)
+    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH)
     none = np.zeros((0, 2))
-    if (hi - lo < 3).any():
+    if min(w.shape) < 3:
         return none
-    win = own[lo[0] : hi[0], lo[1] : hi[1]]
-    seen = None if view is None else view[lo[0] : hi[0], lo[1] : hi[1]]
+    win = _own_top(cand, fp, hm, dips, band, 2 * OUTLINE_REACH)[w.index]
+    seen = None if view is None else view[w.index]
     if seen is not None:  # a region joined to another along the border is two
         win = win & seen
-    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
-    flat = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    flat = w.xy
     lab, n = ndimage.label(win)
     core = lab.ravel()[cand.contains(flat, fp, -CORE_MARGIN) & (lab.ravel() > 0)]
     if n == 0 or len(core) == 0:
@@ -548,17 +557,12 @@ def _own_top(
     window ``score_at`` looks at (its footprint and strips), grown by ``grow`` metres; False
     elsewhere."""
     out = np.zeros(hm.height.shape, dtype=bool)
-    half = np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell + grow
-    lo = np.maximum(hm.cell_of(np.array([[cand.x - half, cand.y - half]]))[0], 0)
-    hi = np.minimum(hm.cell_of(np.array([[cand.x + half, cand.y + half]]))[0] + 1, out.shape)
-    if (hi <= lo).any():
+    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell + grow)
+    if len(w.xy) == 0:
         return out
-    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
-    xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
-    win = (slice(lo[0], hi[0]), slice(lo[1], hi[1]))
     with np.errstate(invalid="ignore"):
-        near = np.abs(hm.height[win].ravel() - cand.top_height(xy)) <= band
-    out[win] = near.reshape(i.shape) & ~dips[win]
+        near = np.abs(hm.height[w.index].ravel() - cand.top_height(w.xy)) <= band
+    out[w.index] = near.reshape(w.shape) & ~dips[w.index]
     return out
 
 
