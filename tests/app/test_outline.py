@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from bagreg.app.footprints import Candidate, Footprint, HeightMap, dip_mask
-from bagreg.app.instances_search import fit_outline, search
+from bagreg.app.instances_search import (
+    fit_outline,
+    outline_holds,
+    outline_points,
+    search,
+    side_cover,
+)
 
 CELL = 0.005
 X, Y, YAW = 0.6, 0.5, np.radians(7.0)
@@ -95,3 +101,43 @@ def test_a_sparse_frame_widens_the_cells():
     res = search(pts, [Footprint(L, W, H)], workers=1)
     assert res.height_map.cell > CELL
     assert len(res.found) == 1 and np.hypot(res.found[0].x - X, res.found[0].y - Y) < 0.003
+
+
+def _row(gap: float) -> np.ndarray:
+    """Support-frame points (4 a cell) of two 0.4 x 0.3 cartons end to end ``gap`` apart on
+    a deck, their edges rounded as ``_carton_map``'s: each has one end on the deck, one
+    beside the other."""
+    ys, xs = np.mgrid[0:400, 0:800]
+    x, y = (xs + 0.5) * CELL / 2, (ys + 0.5) * CELL / 2
+    z = np.zeros(x.shape)
+    for cx in (0.6, 0.6 + L + gap):
+        edge = np.minimum(L / 2 - np.abs(x - cx), W / 2 - np.abs(y - 0.5))
+        z = np.where(edge >= 0, H - 0.015 * np.clip(1 - edge / 0.012, 0, 1), z)
+    return np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.004])
+def test_outline_is_the_same_inset_on_the_deck_side_and_the_neighbour_side(gap):
+    """A rounded end facing the deck and one facing a neighbour across a dip end the top at
+    the same inset: the outline is taken DIP below the top's plane, where a dip ends the
+    top too. (Taken 15 mm below, the deck side's outline lay ~5 mm further out than the
+    neighbour side's, and the two cartons came out 6 mm too far apart.)"""
+    found = search(_row(gap), [Footprint(L, W, H)], workers=1).found
+    assert len(found) == 2
+    a, b = sorted(found, key=lambda c: c.x)
+    assert abs((b.x - a.x) - (L + gap)) < 0.0015
+    assert abs(a.y - b.y) < 0.001
+
+
+def test_an_outline_crossed_by_a_turned_pose_does_not_hold():
+    """``side_cover``: the carton's own pose has its outline along all four sides; turned
+    15 degrees, the footprint's sides cross it, and fewer than three sides hold."""
+    hm = _carton_map(label=False)
+    fp, dips = Footprint(L, W, H), dip_mask(hm)
+    right = Candidate(0, X, Y, YAW, H, 1, 0.5)
+    covers = side_cover(outline_points(right, fp, hm, dips, 0.008), right, fp, hm, None)
+    assert all(k is not None and k[0] > 0.9 for k in covers)
+    assert outline_holds(covers, 3)
+    turned = right._replace(yaw=YAW + np.radians(15.0))
+    q = outline_points(turned, fp, hm, dips, 0.008)
+    assert not outline_holds(side_cover(q, turned, fp, hm, None), 3)

@@ -80,6 +80,10 @@ OUTLINE_MAX_MOVE, OUTLINE_MAX_TURN, OUTLINE_MAX_INSET, OUTLINE_ROUNDS = 0.06, 20
 #: ... and its ends' and sides' insets may differ by at most this (metres): more, and it is
 #: another size's outline (the scenes' and the test pallet's sizes differ by 5 cm or more)
 OUTLINE_SIZE_TOL = 0.01
+#: ... the outline is that of the cells within ``DIP`` of the top's plane (where a rounded
+#: edge facing the deck falls as far as one facing a neighbour, whose dip ends the top: the
+#: same inset all round), or this many times the frame's depth noise where that is more
+OUTLINE_NOISE_BAND = 1.5
 #: ... measured apart only where each end and side has outline points along this fraction
 #: of its length
 OUTLINE_APART = 0.3
@@ -93,7 +97,8 @@ CUT_IN_VIEW = 0.9
 #: part in view fits either size and neither is reported
 CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
 #: a cut candidate's outline must run along this fraction of each side's part in view
-CUT_COVER = 0.6
+#: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
+OUTLINE_COVER, OUTLINE_SIDES = 0.6, 3
 
 
 def overlapping(
@@ -486,44 +491,69 @@ def fit_outline(
         return None
     if not ((p[3:] >= -OUTLINE_REACH) & (p[3:] <= OUTLINE_MAX_INSET)).all():
         return None
-    if cut and view is not None and not _outline_covers(q, p, fp, hm, view):
-        return None
-    return cand._replace(x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
+    fitted = cand._replace(x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
+    if cut:  # every side in view has its outline along it
+        covers = side_cover(q, fitted, fp, hm, view)
+        if not outline_holds(covers, sum(k is not None for k in covers)):
+            return None
+    return fitted
 
 
-def _outline_covers(
-    q: np.ndarray, p: np.ndarray, fp: Footprint, hm: HeightMap, view: np.ndarray
-) -> bool:
-    """Whether the outline points ``q`` ``(K, 2)`` lie along (within ``OUTLINE_OUTLIER``)
-    ``CUT_COVER`` of the part in ``view`` of each side of the fitted footprint ``p`` (``x, y,
-    yaw, end inset, side inset``) that has ``SIDE_IN_VIEW`` of its length in view, corners
-    left out: a cut carton's part in view has its own outline all along it, while a pose
-    turned off it (a quarter turn, or the few degrees of a coarse yaw) crosses it."""
-    c, s = np.cos(p[2]), np.sin(p[2])
-    d = q - p[:2]
+def side_cover(
+    q: np.ndarray, cand: Candidate, fp: Footprint, hm: HeightMap, view: np.ndarray | None
+) -> list[tuple[float, float] | None]:
+    """For each side of ``cand``'s footprint (both ends, then both sides), ``(cover, inset)``:
+    the fraction of its part in ``view`` (``None``: all in view) along which the outline
+    points ``q`` ``(K, 2)`` run, corners left out, and how far inside the side they run
+    (metres); ``None`` for a side with less than ``SIDE_IN_VIEW`` of its length in view. A
+    side's outline is the median line of the points from ``OUTLINE_REACH`` outside it to
+    ``OUTLINE_MAX_INSET`` inside (its rounded edge's inset), and it runs where points lie
+    within ``OUTLINE_OUTLIER`` of that line: a carton's own outline runs all along its
+    sides, while a pose turned off it crosses it."""
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    d = q - [cand.x, cand.y]
     u, v = d @ [c, s], d @ [-s, c]
-    a, b = fp.length / 2 - p[3], fp.width / 2 - p[4]
-    step = hm.cell
-    for across, half, off, pos in ((u, b, a, v), (u, b, -a, v), (v, a, b, u), (v, a, -b, u)):
-        # along the side at ``off`` on the ``across`` axis, running along ``pos``
+    step, out = hm.cell, []
+    hl, hw = fp.length / 2, fp.width / 2
+    for across, along, half, off in (
+        (u, v, hw, hl),
+        (u, v, hw, -hl),
+        (v, u, hl, hw),
+        (v, u, hl, -hw),
+    ):
         t = np.arange(-half + OUTLINE_CORNER, half - OUTLINE_CORNER, step) + step / 2
-        if across is u:  # an end
-            xy = np.column_stack([np.full_like(t, off), t])
-        else:
-            xy = np.column_stack([t, np.full_like(t, off)])
-        xy = xy @ np.array([[c, s], [-s, c]]) + p[:2]
-        rc = hm.cell_of(xy)
-        ok = (rc >= 0).all(axis=1) & (rc[:, 0] < view.shape[0]) & (rc[:, 1] < view.shape[1])
-        seen = np.zeros(len(t), dtype=bool)
-        seen[ok] = view[rc[ok, 0], rc[ok, 1]]
+        seen = np.ones(len(t), dtype=bool)
+        if view is not None:
+            uv = np.column_stack(
+                [np.full_like(t, off), t] if across is u else [t, np.full_like(t, off)]
+            )
+            rc = hm.cell_of(uv @ np.array([[c, s], [-s, c]]) + [cand.x, cand.y])
+            ok = (rc >= 0).all(axis=1) & (rc[:, 0] < view.shape[0]) & (rc[:, 1] < view.shape[1])
+            seen[:] = False
+            seen[ok] = view[rc[ok, 0], rc[ok, 1]]
         if seen.sum() * step < SIDE_IN_VIEW:
+            out.append(None)
             continue
-        on = (np.abs(across - off) <= OUTLINE_OUTLIER) & (np.abs(pos) < half - OUTLINE_CORNER)
-        bins = np.floor((pos[on] + half - OUTLINE_CORNER) / step).astype(int)
+        inside = np.sign(off) * (off - across)  # how far inside the side
+        near = (inside >= -OUTLINE_REACH) & (inside <= OUTLINE_MAX_INSET)
+        near &= np.abs(along) < half - OUTLINE_CORNER
+        if not near.any():
+            out.append((0.0, 0.0))
+            continue
+        line = float(np.median(inside[near]))
+        on = near & (np.abs(inside - line) <= OUTLINE_OUTLIER)
+        bins = np.floor((along[on] + half - OUTLINE_CORNER) / step).astype(int)
         bins = np.unique(bins[(bins >= 0) & (bins < len(t))])
-        if seen[bins].sum() < CUT_COVER * seen.sum():
-            return False
-    return True
+        out.append((float(seen[bins].sum() / seen.sum()), line))
+    return out
+
+
+def outline_holds(covers: list[tuple[float, float] | None], need: int) -> bool:
+    """Whether ``need`` sides' outlines run along ``OUTLINE_COVER`` of them (``side_cover``).
+    (Their insets were also compared, opposite sides' and the ends' against the sides', to
+    tell a carton slid along a row or a footprint a quarter turn off: on the stereo
+    development scenes that lost 2-4% of the cartons and no wrong pose.)"""
+    return sum(k is not None and k[0] >= OUTLINE_COVER for k in covers) >= need
 
 
 def cut_by_view(cand: Candidate, fp: Footprint, view: View | None) -> bool:
@@ -666,6 +696,7 @@ def search(
     found: list[Candidate] = []
     regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
     band = max(OWN_BAND, NOISE_BAND * noise)
+    outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
 
     def examine(i: int) -> Candidate | None:
         """Coarse candidate ``i`` refined, fitted to its outline and re-scored on its own
@@ -687,7 +718,7 @@ def search(
         t, k = start.template, start.layer
         seen = views.get((t, k))
         c = refine(start, fp, hm, grad, tops[t, k][1], regions[t, k], cut)
-        fitted = fit_outline(c, fp, hm, dips, band, seen, cut)
+        fitted = fit_outline(c, fp, hm, dips, outline_band, seen, cut)
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             return None
 
@@ -710,7 +741,13 @@ def search(
             moved = fine(fitted)
             if moved >= score:
                 c, score = fitted, moved
-        return c._replace(score=score) if score >= MIN_OWN_SCORE else None
+        if score < MIN_OWN_SCORE:
+            return None
+        if not cut:  # its outline runs along three of its sides
+            q = outline_points(c, fp, hm, dips, outline_band, seen)
+            if not outline_holds(side_cover(q, c, fp, hm, seen), OUTLINE_SIDES):
+                return None
+        return c._replace(score=score)
 
     def explains(c: Candidate) -> float:  # the top area its score vouches for
         return c.score * footprints[c.template].length * footprints[c.template].width
