@@ -93,8 +93,8 @@ OUTLINE_APART = 0.3
 CUT_IN_VIEW = 0.9
 #: a cut candidate, weakly held by its part in view, competes with this many other coarse
 #: candidates of its template on the same carton (other yaws), the best-scoring kept; and
-#: where another template's scores within ``CUT_AMBIGUOUS`` of it on the same carton, its
-#: part in view fits either size and neither is reported
+#: where the best of as many of another template's scores within ``CUT_AMBIGUOUS`` of it on
+#: the same carton, its part in view fits either size and neither is reported
 CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
@@ -791,10 +791,17 @@ def search(
         )
         ambiguous = False
         for t in np.unique(cands[rivals, 4]):
-            j = int(np.flatnonzero(rivals & (cands[:, 4] == t))[0])
-            alive[j] = False
-            r = examine(j)
-            if r is None or not same_carton(r, c) or clashes(r):
+            # a cut carton's rivals get as many tries as its own template's candidates
+            tries = CUT_RIVALS if cut_by_view(c, footprints[c.template], view) else 1
+            r = None
+            for j in np.flatnonzero(rivals & (cands[:, 4] == t))[:tries]:
+                alive[j] = False
+                got = examine(int(j))
+                if got is None or not same_carton(got, c) or clashes(got):
+                    continue
+                if r is None or got.score > r.score:
+                    r = got
+            if r is None:
                 continue
             # cut by the frame's border, a carton whose part in view two sizes explain is
             # either (its far end unseen): neither is reported
