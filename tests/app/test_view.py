@@ -104,3 +104,15 @@ def test_a_carton_cut_at_a_corner_is_not_reported():
     corner_y = -(HEIGHT - 1 - CY) / FX * (CAMERA - H)  # the bottom border, support y
     pts = _frame([(BORDER + 0.06, corner_y + 0.05, 0.0, L, W)])
     assert not find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
+
+
+def test_a_cut_carton_goes_to_the_size_its_part_in_view_fits():
+    """A 0.25 x 0.18 carton cut along its length: a 0.30 x 0.20 footprint also reaches past
+    the border, but its sides stand 1 cm off the carton's, and the carton's own size scores
+    clearly better (their parts in view being the same, the larger area is no evidence)."""
+    x = BORDER - 0.0625  # a quarter of its 0.25 m out of view
+    pts = _frame([(x, 0.0, 0.0, 0.25, 0.18)])
+    specs = [box_spec("0.3x0.2x0.2"), box_spec("0.25x0.18x0.2")]
+    found = find_cartons(pts, specs, frame=pts).cartons
+    assert [f.spec for f in found] == [1]
+    assert abs(found[0].candidate.y) < 0.003

@@ -96,6 +96,12 @@ CUT_IN_VIEW = 0.9
 #: where the best of as many of another template's scores within ``CUT_AMBIGUOUS`` of it on
 #: the same carton, its part in view fits either size and neither is reported
 CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
+#: a cut candidate's outline may be inset at most this (metres): its ends' and sides' insets
+#: cannot be told apart (one end is out of view), and a footprint 2 cm wider than the carton
+#: (0.20 against 0.18 m) has its outline a centimetre further in on both sides. (8 mm lost 2%
+#: of the cut cartons' right fits on seen scenes: structured-light seeds 6000-6059, stereo
+#: 5000-5059; 12 mm 0-0.5%)
+CUT_MAX_INSET = 0.012
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
 OUTLINE_COVER, OUTLINE_SIDES = 0.6, 3
@@ -496,6 +502,8 @@ def fit_outline(
         return None
     if not ((p[3:] >= -OUTLINE_REACH) & (p[3:] <= OUTLINE_MAX_INSET)).all():
         return None
+    if cut and p[3:].max() > CUT_MAX_INSET:  # a larger size's footprint, its far end unseen
+        return None
     fitted = cand._replace(x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
     if cut:  # every side in view has its outline along it
         covers = side_cover(q, fitted, fp, hm, view)
@@ -757,6 +765,21 @@ def search(
                 return None
         return c._replace(score=score)
 
+    def place_as(t: int, c: Candidate) -> list[Candidate | None]:
+        """Template ``t`` placed on cut candidate ``c``'s part in view, along its yaw and
+        across it, at ``t``'s layer nearest ``c``'s top."""
+        fp = footprints[t]
+        layers = [k for tt, k in tops if tt == t]
+        if not layers:
+            return []
+        k = min(layers, key=lambda k: abs(k * fp.height - c.z_top))
+        if abs(k * fp.height - c.z_top) > top_band(fp.height, np.hypot(fp.length, fp.width) / 2):
+            return []
+        if (t, k) not in regions:
+            regions[t, k] = ndimage.label(tops[t, k][0])[0]
+        starts = (Candidate(t, c.x, c.y, c.yaw + a, k * fp.height, k, 0.0) for a in (0, np.pi / 2))
+        return [place(start, fp, True) for start in starts]
+
     def explains(c: Candidate) -> float:  # the top area its score vouches for
         return c.score * footprints[c.template].length * footprints[c.template].width
 
@@ -798,13 +821,19 @@ def search(
             c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
         )
         ambiguous = False
-        for t in np.unique(cands[rivals, 4]):
-            # a cut carton's rivals get as many tries as its own template's candidates
-            tries = CUT_RIVALS if cut_by_view(c, footprints[c.template], view) else 1
+        c_cut = cut_by_view(c, footprints[c.template], view)
+        # every other template, for a cut carton: its rivals may have no coarse candidate
+        others = range(len(footprints)) if c_cut else np.unique(cands[rivals, 4]).astype(int)
+        for t in (t for t in others if t != c.template):
+            # a cut carton's rivals get as many tries as its own template's candidates, and
+            # one placed on its part in view, both ways round
+            tries = CUT_RIVALS if c_cut else 1
+            tried = [examine(int(j)) for j in np.flatnonzero(rivals & (cands[:, 4] == t))[:tries]]
+            alive[np.flatnonzero(rivals & (cands[:, 4] == t))[:tries]] = False
+            if c_cut:
+                tried += place_as(t, c)
             r = None
-            for j in np.flatnonzero(rivals & (cands[:, 4] == t))[:tries]:
-                alive[j] = False
-                got = examine(int(j))
+            for got in tried:
                 if got is None or not same_carton(got, c) or clashes(got):
                     continue
                 if r is None or got.score > r.score:
@@ -812,11 +841,15 @@ def search(
             if r is None:
                 continue
             # cut by the frame's border, a carton whose part in view two sizes explain is
-            # either (its far end unseen): neither is reported
-            cut = cut_by_view(c, footprints[c.template], view)
-            cut |= cut_by_view(r, footprints[r.template], view)
-            ambiguous |= cut and abs(r.score - c.score) < CUT_AMBIGUOUS
-            if explains(r) > explains(c):
+            # either (its far end unseen): neither is reported; and of two that do not
+            # explain it alike, the better-scoring (their parts in view are the same: the
+            # larger footprint's area vouches for nothing more)
+            cut = c_cut or cut_by_view(r, footprints[r.template], view)
+            if cut:
+                ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
+                if r.score > c.score:
+                    c = r
+            elif explains(r) > explains(c):
                 c = r
         fp = footprints[c.template]
         if ambiguous:  # its candidates are spent; the cartons beside it stay alive
