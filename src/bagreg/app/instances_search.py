@@ -827,9 +827,9 @@ def search(
         for t in (t for t in others if t != c.template):
             # a cut carton's rivals get as many tries as its own template's candidates, and
             # one placed on its part in view, both ways round
-            tries = CUT_RIVALS if c_cut else 1
-            tried = [examine(int(j)) for j in np.flatnonzero(rivals & (cands[:, 4] == t))[:tries]]
-            alive[np.flatnonzero(rivals & (cands[:, 4] == t))[:tries]] = False
+            js = np.flatnonzero(rivals & (cands[:, 4] == t))[: CUT_RIVALS if c_cut else 1]
+            alive[js] = False
+            tried = [examine(int(j)) for j in js]
             if c_cut:
                 tried += place_as(t, c)
             r = None
@@ -851,10 +851,11 @@ def search(
                     c = r
             elif explains(r) > explains(c):
                 c = r
-        fp = footprints[c.template]
-        if ambiguous:  # its candidates are spent; the cartons beside it stay alive
-            alive &= ~overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
-            continue
-        found.append(c)
-        alive &= ~overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
+        # its candidates are spent either way; an ambiguous one is not reported (the
+        # cartons beside it stay alive)
+        alive &= ~overlapping(
+            c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
+        )
+        if not ambiguous:
+            found.append(c)
     return SearchResult(found, hm, considered)
