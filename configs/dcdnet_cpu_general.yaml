@@ -24,7 +24,9 @@ optim:
   lr: 0.0005
   batch_size: 16
   epochs: 20
-  lr_step_epochs: 8
+  # 8 until epoch 6; validation flattened (epoch 5: 18.9 deg, 6: 19.2), so the step came at
+  # epoch 6 when resumed for epoch 7 (a resume follows the config's schedule)
+  lr_step_epochs: 6
   lr_gamma: 0.3
 train_iterations: 4
 eval_iterations: 6

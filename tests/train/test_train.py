@@ -75,6 +75,25 @@ def test_checkpoint_resume_gives_identical_next_steps(tmp_path, synthetic_data):
     assert a == b  # steps 3 and 4 after the resume match the uninterrupted run exactly
 
 
+def test_resume_follows_the_configs_learning_rate_schedule(tmp_path, synthetic_data):
+    from bagreg.train.loop import train
+
+    # two epochs of 50 batches at a step of 8 epochs; resumed at epoch 2 with a step of 1
+    run = train(tiny_config(tmp_path, "sched", optim={"batch_size": 4, "epochs": 2, "lr": 1e-3,
+                                                       "lr_step_epochs": 8}),
+                quiet=True)
+    blob = safe_load(run / "checkpoint.pt")
+    assert blob["epoch"] == 2 and blob["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-3)
+    cfg = tiny_config(tmp_path, "sched", optim={"batch_size": 4, "epochs": 3, "lr": 1e-3,
+                                                 "lr_step_epochs": 1, "lr_gamma": 0.5},
+                      max_steps=101)
+    train(cfg, resume=run / "checkpoint.pt", quiet=True)
+    blob = safe_load(run / "checkpoint.pt")
+    # the rate a run started with the new schedule has in epoch 3: 1e-3 x 0.5^2
+    assert blob["optimizer"]["param_groups"][0]["lr"] == pytest.approx(2.5e-4)
+    assert blob["scheduler"]["step_size"] == 1
+
+
 def test_refuses_to_overwrite_a_run(tmp_path, synthetic_data):
     from bagreg.train.loop import train
 

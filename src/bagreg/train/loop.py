@@ -87,6 +87,28 @@ def _append_csv(path: Path, fields: tuple[str, ...], row: dict[str, Any]) -> Non
         w.writerow({k: row.get(k, "") for k in fields})
 
 
+def _follow_schedule(opt, sched, cfg: TrainConfig, epoch: int, quiet: bool) -> None:
+    """On resume, the config's learning-rate schedule holds, not the checkpoint's: a run
+    whose validation flattens can be given an earlier step (``lr_step_epochs``) when it is
+    resumed. The rate is then what a run started with this schedule would have at ``epoch``;
+    unchanged schedules keep the checkpoint's state exactly."""
+    step_size, gamma = cfg.optim.lr_step_epochs, cfg.optim.lr_gamma
+    if sched.step_size == step_size and sched.gamma == gamma:
+        return
+    lr = cfg.optim.lr * gamma ** (epoch // step_size)
+    if not quiet:
+        print(
+            f"bagreg train: the config's schedule (x{gamma} every {step_size} epochs) replaces "
+            f"the checkpoint's (x{sched.gamma} every {sched.step_size}): learning rate {lr:g} "
+            f"from epoch {epoch + 1}"
+        )
+    sched.step_size, sched.gamma = step_size, gamma
+    sched.base_lrs = [cfg.optim.lr for _ in opt.param_groups]
+    for g in opt.param_groups:
+        g["lr"] = lr
+    sched._last_lr = [lr for _ in opt.param_groups]
+
+
 def train(
     cfg: TrainConfig,
     resume: str | os.PathLike | None = None,
@@ -183,6 +205,7 @@ def train(
         opt.load_state_dict(blob["optimizer"])
         sched.load_state_dict(blob["scheduler"])
         epoch, batch_start, step = blob["epoch"], blob["batch"], blob["step"]
+        _follow_schedule(opt, sched, cfg, epoch, quiet or rank != 0)
         best, elapsed0 = blob["best"], blob["elapsed_s"]
     net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     if rank == 0 and not quiet:
