@@ -141,3 +141,26 @@ def test_an_outline_crossed_by_a_turned_pose_does_not_hold():
     turned = right._replace(yaw=YAW + np.radians(15.0))
     q = outline_points(turned, fp, hm, dips, 0.008)
     assert not outline_holds(side_cover(q, turned, fp, hm, None), 3)
+
+
+def _strip(n: int) -> np.ndarray:
+    """Support-frame points (4 a cell) of ``n`` 0.4 x 0.3 cartons end to end with no gap and
+    no dip between them (one flat top, rounded only round its outside), as a far stereo
+    camera sees a row: nothing in the top shows where one carton ends."""
+    ys, xs = np.mgrid[0:400, 0:1200]
+    x, y = (xs + 0.5) * CELL / 2, (ys + 0.5) * CELL / 2
+    x0 = 0.45
+    edge = np.minimum(np.minimum(x - x0, x0 + n * L - x), W / 2 - np.abs(y - 0.5))
+    z = np.where(edge >= 0, H - 0.015 * np.clip(1 - edge / 0.012, 0, 1), 0.0)
+    return np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+
+
+def test_a_carton_between_two_found_ones_is_found_by_their_sides():
+    """The middle one of three cartons in a row with no visible gaps shows its outline on two
+    sides only; once the cartons at the row's ends are found, their tops are claimed, and
+    their sides are its ends' outline: it is found, once, in its place."""
+    found = search(_strip(3), [Footprint(L, W, H)], workers=1).found
+    assert len(found) == 3
+    xs = sorted(c.x for c in found)
+    assert np.allclose(xs, [0.45 + L / 2 + i * L for i in range(3)], atol=0.004)
+    assert all(abs(c.y - 0.5) < 0.002 for c in found)

@@ -105,6 +105,17 @@ CUT_MAX_INSET = 0.012
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
 OUTLINE_COVER, OUTLINE_SIDES = 0.6, 3
+#: after a pass over the candidates, the cartons found are claimed (their tops are no other
+#: carton's, and their sides are their neighbours' outline) and the candidates near them,
+#: with starts placed against their sides (``NEIGHBOUR_GAP`` from them, where at least
+#: ``NEIGHBOUR_FILL`` of the start's core is unclaimed top), are examined again; at most
+#: ``PASSES`` passes. A far stereo camera blurs the gaps in a row of cartons away: a carton
+#: between two shows its outline on two sides until they are found.
+PASSES, NEIGHBOUR_GAP, NEIGHBOUR_FILL = 10, 0.005, 0.7
+#: of two templates on one carton whose heights differ by more than this (metres), the one
+#: whose layer's height is nearer the carton's fitted top wins (their footprints may be
+#: alike: 0.40 x 0.30 x 0.20 and 0.40 x 0.30 x 0.25), whatever else explains more of it
+HEIGHT_APART = 0.02
 
 
 def overlapping(
@@ -609,6 +620,20 @@ def _own_top(
     return out
 
 
+def _free_fill(cand: Candidate, fp: Footprint, hm: HeightMap, free: np.ndarray) -> float:
+    """The fraction of ``cand``'s core (its footprint less ``CORE_MARGIN``) on ``free`` cells
+    (cells off the map count as not free)."""
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    hl, hw = fp.length / 2 - CORE_MARGIN, fp.width / 2 - CORE_MARGIN
+    u, v = np.meshgrid(
+        np.arange(-hl, hl, hm.cell) + hm.cell / 2, np.arange(-hw, hw, hm.cell) + hm.cell / 2
+    )
+    xy = np.stack([u.ravel(), v.ravel()], axis=1) @ np.array([[c, s], [-s, c]]) + [cand.x, cand.y]
+    rc = hm.cell_of(xy)
+    ok = (rc >= 0).all(axis=1) & (rc[:, 0] < free.shape[0]) & (rc[:, 1] < free.shape[1])
+    return float(free[rc[ok, 0], rc[ok, 1]].sum() / max(len(xy), 1))
+
+
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
     """``cand`` with its top's plane (``z_top`` over its centre, ``slope``) fitted by least
     squares to top cells ``xy`` ``(K, 2)``, ``z`` ``(K,)``, then again on those within ``DIP``
@@ -705,14 +730,27 @@ def search(
     cands = np.concatenate(pool) if pool else np.zeros((0, 6))
     considered = len(cands)
     cands = cands[np.argsort(-cands[:, 0], kind="stable")]
-    half = np.array(
-        [[footprints[int(t)].length / 2, footprints[int(t)].width / 2] for t in cands[:, 4]]
-    ).reshape(-1, 2)
+
+    def halves(rows: np.ndarray) -> np.ndarray:  # (K, 2) the half sides of rows' templates
+        sides = np.array([[f.length / 2, f.width / 2] for f in footprints])
+        return sides[rows[:, 4].astype(int)].reshape(-1, 2)
+
+    half = halves(cands)
     alive = np.ones(len(cands), dtype=bool)
     found: list[Candidate] = []
     regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
     band = max(OWN_BAND, NOISE_BAND * noise)
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
+    # the cells of the cartons found so far: not top for any other, like a dip (a found
+    # carton's side is then an edge for its neighbour where the gap between them is blurred)
+    claimed = np.zeros(hm.height.shape, dtype=bool)
+    blocked = dips.copy()
+
+    def claim(c: Candidate) -> None:
+        fp = footprints[c.template]
+        w = window(hm, c.x, c.y, np.hypot(fp.length, fp.width) / 2 + hm.cell)
+        claimed[w.index] |= c.contains(w.xy, fp).reshape(w.shape)
+        blocked[w.index] |= claimed[w.index]
 
     def examine(i: int) -> Candidate | None:
         """Coarse candidate ``i`` refined, fitted to its outline and re-scored on its own
@@ -733,8 +771,12 @@ def search(
     def place(start: Candidate, fp: Footprint, cut: bool) -> Candidate | None:
         t, k = start.template, start.layer
         seen = views.get((t, k))
-        c = refine(start, fp, hm, grad, tops[t, k][1], regions[t, k], cut)
-        fitted = fit_outline(c, fp, hm, dips, outline_band, seen, cut)
+        cells = tops[t, k][1]
+        if claimed.any():  # a found carton's top is no other's
+            free = ~claimed[hm.cell_of(cells.xy)[:, 0], hm.cell_of(cells.xy)[:, 1]]
+            cells = TopCells(cells.xy[free], cells.z[free])
+        c = refine(start, fp, hm, grad, cells, regions[t, k], cut)
+        fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut)
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             return None
 
@@ -743,7 +785,7 @@ def search(
         # and a rounded edge's fall, 1-2 cm lower, so the strips outside a carton's sides
         # look like top and its true pose scores ~0)
         def fine(c: Candidate) -> float:
-            own = _own_top(c, fp, hm, dips, band)
+            own = _own_top(c, fp, hm, blocked, band)
             if seen is None:
                 return score_at(c, fp, hm, own, half_seen - own)
             return score_at(c, fp, hm, own, (half_seen - own) * seen, seen)
@@ -760,7 +802,7 @@ def search(
         if score < MIN_OWN_SCORE:
             return None
         if not cut:  # its outline runs along three of its sides
-            q = outline_points(c, fp, hm, dips, outline_band, seen)
+            q = outline_points(c, fp, hm, blocked, outline_band, seen)
             if not outline_holds(side_cover(q, c, fp, hm, seen), OUTLINE_SIDES):
                 return None
         return c._replace(score=score)
@@ -783,6 +825,11 @@ def search(
     def explains(c: Candidate) -> float:  # the top area its score vouches for
         return c.score * footprints[c.template].length * footprints[c.template].width
 
+    def nearer_height(a: Candidate, b: Candidate) -> bool:  # a's height fits its top better
+        ha = a.layer * footprints[a.template].height
+        hb = b.layer * footprints[b.template].height
+        return abs(ha - hb) > HEIGHT_APART and abs(a.z_top - ha) < abs(b.z_top - hb)
+
     def same_carton(a: Candidate, b: Candidate) -> bool:  # either's centre inside the other
         def inside(p: Candidate, q: Candidate) -> bool:
             return bool(q.contains(np.array([[p.x, p.y]]), footprints[q.template])[0])
@@ -798,64 +845,121 @@ def search(
             overlapping(f, footprints[f.template], *at, size, OVERLAP_SHRINK)[0] for f in found
         )
 
-    while alive.any():
-        i = int(np.flatnonzero(alive)[0])
-        alive[i] = False
-        c = examine(i)
-        if c is not None and cut_by_view(c, footprints[c.template], view):
-            fp = footprints[c.template]
-            near = alive & (cands[:, 4] == c.template)
-            near &= overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
-            for j in np.flatnonzero(near)[:CUT_RIVALS]:
-                alive[j] = False
-                r = examine(int(j))
-                if r is not None and r.score > c.score and same_carton(r, c):
-                    c = r
-        if c is None or clashes(c):
-            continue
-        # mixed pallets: the other templates' best candidates on the same carton compete
-        # with it, and the one that explains most of the top wins (a small carton's
-        # footprint in a corner of a larger carton's top scores as well as the larger's)
-        rivals = alive & (cands[:, 4] != c.template)
-        rivals &= overlapping(
-            c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
-        )
-        ambiguous = False
-        c_cut = cut_by_view(c, footprints[c.template], view)
-        # every other template, for a cut carton: its rivals may have no coarse candidate
-        others = range(len(footprints)) if c_cut else np.unique(cands[rivals, 4]).astype(int)
-        for t in (t for t in others if t != c.template):
-            # a cut carton's rivals get as many tries as its own template's candidates, and
-            # one placed on its part in view, both ways round
-            js = np.flatnonzero(rivals & (cands[:, 4] == t))[: CUT_RIVALS if c_cut else 1]
-            alive[js] = False
-            tried = [examine(int(j)) for j in js]
-            if c_cut:
-                tried += place_as(t, c)
-            r = None
-            for got in tried:
-                if got is None or not same_carton(got, c) or clashes(got):
-                    continue
-                if r is None or got.score > r.score:
-                    r = got
-            if r is None:
+    def examine_all(alive: np.ndarray) -> None:
+        """The alive candidates examined best first, each carton kept once (``found``)."""
+        while alive.any():
+            i = int(np.flatnonzero(alive)[0])
+            alive[i] = False
+            examined_at[i] = len(found)
+            c = examine(i)
+            if c is not None and cut_by_view(c, footprints[c.template], view):
+                fp = footprints[c.template]
+                near = alive & (cands[:, 4] == c.template)
+                near &= overlapping(c, fp, cands[:, 1], cands[:, 2], cands[:, 3], half)
+                for j in np.flatnonzero(near)[:CUT_RIVALS]:
+                    alive[j] = False
+                    r = examine(int(j))
+                    if r is not None and r.score > c.score and same_carton(r, c):
+                        c = r
+            if c is None or clashes(c):
                 continue
-            # cut by the frame's border, a carton whose part in view two sizes explain is
-            # either (its far end unseen): neither is reported; and of two that do not
-            # explain it alike, the better-scoring (their parts in view are the same: the
-            # larger footprint's area vouches for nothing more)
-            cut = c_cut or cut_by_view(r, footprints[r.template], view)
-            if cut:
-                ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
-                if r.score > c.score:
+            # mixed pallets: the other templates' best candidates on the same carton compete
+            # with it, and the one that explains most of the top wins (a small carton's
+            # footprint in a corner of a larger carton's top scores as well as the larger's)
+            rivals = alive & (cands[:, 4] != c.template)
+            rivals &= overlapping(
+                c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
+            )
+            ambiguous = False
+            c_cut = cut_by_view(c, footprints[c.template], view)
+            # every other template, for a cut carton: its rivals may have no coarse candidate
+            others = range(len(footprints)) if c_cut else np.unique(cands[rivals, 4]).astype(int)
+            for t in (t for t in others if t != c.template):
+                # a cut carton's rivals get as many tries as its own template's candidates, and
+                # one placed on its part in view, both ways round
+                js = np.flatnonzero(rivals & (cands[:, 4] == t))[: CUT_RIVALS if c_cut else 1]
+                alive[js] = False
+                tried = [examine(int(j)) for j in js]
+                if c_cut:
+                    tried += place_as(t, c)
+                r = None
+                for got in tried:
+                    if got is None or not same_carton(got, c) or clashes(got):
+                        continue
+                    if r is None or got.score > r.score:
+                        r = got
+                if r is None:
+                    continue
+                # cut by the frame's border, a carton whose part in view two sizes explain is
+                # either (its far end unseen): neither is reported; and of two that do not
+                # explain it alike, the better-scoring (their parts in view are the same: the
+                # larger footprint's area vouches for nothing more)
+                cut = c_cut or cut_by_view(r, footprints[r.template], view)
+                if cut:
+                    ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
+                    if r.score > c.score:
+                        c = r
+                elif nearer_height(r, c) or (not nearer_height(c, r) and explains(r) > explains(c)):
                     c = r
-            elif explains(r) > explains(c):
-                c = r
-        # its candidates are spent either way; an ambiguous one is not reported (the
-        # cartons beside it stay alive)
-        alive &= ~overlapping(
-            c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
-        )
-        if not ambiguous:
-            found.append(c)
+            # its candidates are spent either way; an ambiguous one is not reported (the
+            # cartons beside it stay alive)
+            alive &= ~overlapping(
+                c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
+            )
+            if not ambiguous:
+                found.append(c)
+                claim(c)
+
+    def beside(f: Candidate) -> np.ndarray:
+        """Starts ``(K, 6)`` (as ``cands``' rows, the fill first) for cartons beside found
+        carton ``f``: each template's footprint at each layer near ``f``'s top, against each
+        of ``f``'s sides, either way round, ``NEIGHBOUR_GAP`` from it and centred on the side
+        or flush with either end, where ``NEIGHBOUR_FILL`` of its core is unclaimed top."""
+        ff = footprints[f.template]
+        axes = np.array([[np.cos(f.yaw), np.sin(f.yaw)], [-np.sin(f.yaw), np.cos(f.yaw)]])
+        f_half = np.array([ff.length, ff.width]) / 2
+        out = []
+        for (t, k), (m, _) in tops.items():
+            fp = footprints[t]
+            if abs(k * fp.height - f.z_top) > 2 * top_band(fp.height):
+                continue
+            free = m & ~claimed
+            for turn in (0, 1):  # its length along f's length, or across
+                half_t = np.array([fp.length, fp.width])[[turn, 1 - turn]] / 2
+                for a, sign in ((0, 1), (0, -1), (1, 1), (1, -1)):  # f's side: its normal
+                    flush = f_half[1 - a] - half_t[1 - a]
+                    offs = (0.0,) if abs(flush) < NEIGHBOUR_GAP else (0.0, flush, -flush)
+                    for o in offs:
+                        xy = [f.x, f.y] + sign * (f_half[a] + half_t[a] + NEIGHBOUR_GAP) * axes[a]
+                        xy = xy + o * axes[1 - a]
+                        yaw = f.yaw + turn * np.pi / 2
+                        c = Candidate(t, float(xy[0]), float(xy[1]), yaw, k * fp.height, k, 0.0)
+                        fill = _free_fill(c, fp, hm, free)
+                        if fill >= NEIGHBOUR_FILL:
+                            out.append((fill, c.x, c.y, c.yaw, t, k))
+        return np.array(out).reshape(-1, 6)
+
+    examined_at = np.zeros(len(cands), dtype=int)  # how many were found when examined
+    for _ in range(PASSES):
+        n_found = len(found)
+        examine_all(alive)
+        if len(found) == n_found:
+            break
+        new = np.concatenate([beside(f) for f in found[n_found:]])
+        new = new[np.argsort(-new[:, 0], kind="stable")]
+        cands = np.concatenate([cands, new])
+        half = np.concatenate([half, halves(new)])
+        examined_at = np.concatenate([examined_at, np.zeros(len(new), dtype=int)])
+        # again, the candidates off the cartons found and near one found since they were
+        # examined: its top is now claimed and its sides are an outline, which can make
+        # theirs stand out
+        alive = np.zeros(len(cands), dtype=bool)
+        for j, f in enumerate(found):
+            reach = np.hypot(footprints[f.template].length, footprints[f.template].width)
+            d = np.hypot(cands[:, 1] - f.x, cands[:, 2] - f.y)
+            alive |= (d < reach) & (examined_at <= j)
+        for f in found:
+            alive &= ~overlapping(
+                f, footprints[f.template], cands[:, 1], cands[:, 2], cands[:, 3], half
+            )
     return SearchResult(found, hm, considered)
