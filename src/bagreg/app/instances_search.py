@@ -706,10 +706,11 @@ def search(
     seen = ndimage.binary_dilation(valid, iterations=SEEN_RADIUS)
     half_seen = 0.5 * (seen.astype(float) + valid)
     pool = []  # (score, x, y, yaw, template, layer)
-    tops, keys, fps, views = {}, [], [], {}
+    tops, keys, fps, views, flat = {}, [], [], {}, {}
     for t, fp in enumerate(footprints):
         for k, m in _layers(hm, fp, dips):
             tops[t, k] = (m, _cell_centres(hm, m))
+            flat[t, k] = np.flatnonzero(m)  # the top cells' flat indices, in their order
             keys.append((t, k))
             fps.append(fp)
             if view is not None:  # the cells in view at the layer's top
@@ -773,7 +774,7 @@ def search(
         seen = views.get((t, k))
         cells = tops[t, k][1]
         if claimed.any():  # a found carton's top is no other's
-            free = ~claimed[hm.cell_of(cells.xy)[:, 0], hm.cell_of(cells.xy)[:, 1]]
+            free = ~claimed.ravel()[flat[t, k]]
             cells = TopCells(cells.xy[free], cells.z[free])
         c = refine(start, fp, hm, grad, cells, regions[t, k], cut)
         fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut)
