@@ -428,3 +428,21 @@ def test_a_template_larger_than_the_whole_frame_is_refused(rng):
         with pytest.raises(BagregError, match="larger than the whole frame"):
             locate(floor, template)
     assert locate(floor, "box:0.4x0.3x0.2").bags == []  # a carton that fits: searched
+
+
+def test_sacks_pressed_together_without_a_seam_are_split_when_one_fit_fails(monkeypatch):
+    """Pallet scene 37 of the sack generator: two pellet sacks side by side whose seam does
+    not show (one of them 57% in view), one instance of 1.5 sacks' footprint. Fitted as one
+    sack it is rejected; split all the same (the second chance in ``locate._fit_bags``), the
+    sack wholly in view is found, in its place."""
+    import bagreg.app.locate as loc
+    from bagreg.app.demo import measure
+    from bagreg.data.scenes import SceneConfig
+
+    scene = render_scene(37, SceneConfig(kind="sacks", world="pallet"))
+    template = scene.bags[0].template
+    errs = measure(locate(_cloud(scene), template, scene.T_base_camera), scene)
+    assert [e.truth_id for e in errs] == [1]
+    assert errs[0].position_mm < 10 and errs[0].rotation_deg < 3
+    monkeypatch.setattr(loc, "_area_ratio", lambda ctx, i: 0.0)  # no second chance
+    assert not locate(_cloud(scene), template, scene.T_base_camera).bags

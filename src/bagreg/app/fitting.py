@@ -85,8 +85,9 @@ def _subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
     return points[np.random.default_rng(seed).choice(len(points), n, replace=False)]
 
 
-def instance_jobs(ctx: FitContext, i: int) -> InstanceJobs:
-    """The observed points of instance ``i``, and a coarse-fit job per bag it seems to hold."""
+def instance_jobs(ctx: FitContext, i: int, seam: bool = True) -> InstanceJobs:
+    """The observed points of instance ``i``, and a coarse-fit job per bag it seems to hold
+    (``seam``: touching bags are split only where a seam shows, ``split_touching``)."""
     from scipy.spatial import cKDTree
 
     seg = ctx.segmentation
@@ -104,6 +105,7 @@ def instance_jobs(ctx: FitContext, i: int) -> InstanceJobs:
             ctx.height,
             ctx.cfg.split_ratio,
             i,
+            seam,
         )
     if len(masks) == 1:
         return InstanceJobs(obs, [BagJob(obs, inst.points, i)])

@@ -28,7 +28,7 @@ def initial_poses(
     return guesses
 
 
-def _plane_coords(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
+def plane_coords(points: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """``(N, 2)`` coordinates of ``points`` in a basis of the plane with ``normal``."""
     n = normal / np.linalg.norm(normal)
     a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
@@ -65,6 +65,7 @@ def split_touching(
     template_height: float,
     ratio: float,
     seed: int,
+    seam: bool = True,
 ) -> list[np.ndarray]:
     """Boolean masks over an instance's points ``(N, 3)``, one per bag it seems to hold.
 
@@ -73,7 +74,8 @@ def split_touching(
       heights of its top are one part and the rest, split into connected pieces, others.
     - Side by side: a part whose footprint on the plane is ``ratio`` times the template's or
       more is split into round(footprint / template) parts by k-means on the plane (touching
-      sacks split along their seam).
+      sacks split along their seam; ``seam=False``: whether or not a seam shows, for an
+      instance whose fit as one bag was rejected).
     One mask (all points) when neither applies.
     """
     from bagreg.preprocess.cluster import euclidean_cluster_labels
@@ -81,7 +83,7 @@ def split_touching(
     n = normal / np.linalg.norm(normal)
     h = points @ n + plane_offset  # height above the support plane
     layers = [np.ones(len(points), dtype=bool)]
-    xy = _plane_coords(points, n)
+    xy = plane_coords(points, n)
     if h.max() > 1.6 * template_height:
         top = h >= h.max() - 0.75 * template_height
         # the top bag's own sides lie under its footprint (within a cell): they stay with it
@@ -111,7 +113,7 @@ def split_touching(
             continue
         k = int(min(8, max(2, round(r))))
         idx = np.flatnonzero(layer)
-        labels = _split_footprint(xy[idx], h[idx], k, template_height, seed + j)
+        labels = _split_footprint(xy[idx], h[idx], k, template_height, seed + j, seam)
         if labels is None:  # no seam between the parts: one big object, not touching bags
             out.append(layer)
             continue
@@ -123,17 +125,26 @@ def split_touching(
 
 
 def _split_footprint(
-    xy: np.ndarray, h: np.ndarray, k: int, template_height: float, seed: int, cell: float = 0.02
+    xy: np.ndarray,
+    h: np.ndarray,
+    k: int,
+    template_height: float,
+    seed: int,
+    seam: bool = True,
+    cell: float = 0.02,
 ) -> np.ndarray | None:
     """Labels ``(N,)`` of ``k`` parts of a footprint, or ``None`` when the split is not
     supported by the surface: touching filled sacks meet in a valley (their seams sag), so
     the points along the boundary between two parts must lie clearly lower than the parts'
-    crowns. k-means runs on the occupied cells, so dense sides do not pull the boundary."""
+    crowns (``seam=False``: not required). k-means runs on the occupied cells, so dense
+    sides do not pull the boundary."""
     cells = np.floor(xy / cell).astype(np.int64)
     _, first, inverse_ = np.unique(cell_keys(cells), return_index=True, return_inverse=True)
     centres = (cells[first] + 0.5) * cell
     cl = kmeans(centres, k, seed)
     labels = cl[inverse_]
+    if not seam:
+        return labels
     # distance of each point to its own and to the nearest other part centre
     c = np.array([centres[cl == j].mean(0) if (cl == j).any() else centres[0] for j in range(k)])
     d = np.sqrt(((xy[:, None] - c[None]) ** 2).sum(-1))  # (N, k)

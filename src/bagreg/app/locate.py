@@ -27,7 +27,7 @@ from bagreg.app.config import (
 )
 from bagreg.app.fitting import FitContext, coarse_fit, final_fit, instance_jobs, instance_parts
 from bagreg.app.grasp import pick_order, to_located
-from bagreg.app.instances import footprint_area, full_resolution, split_touching
+from bagreg.app.instances import footprint_area, full_resolution, plane_coords, split_touching
 from bagreg.app.results import Candidate, LocatedBag, LocateResult, Rejected
 from bagreg.data.bags import SACK_SYMMETRIES, TEMPLATES, get_template, template_cloud
 from bagreg.errors import BagregError
@@ -185,14 +185,56 @@ def _fit_bags(ctx: FitContext, run: Callable[[Callable, Iterable], Iterable]) ->
     n = len(ctx.segmentation.instances)
     split = list(run(lambda i: instance_jobs(ctx, i), range(n)))
     t_split = time.perf_counter()
+    finals, t_coarse = _fit_split(ctx, run, split)
+    # second chance: an instance of several bags' area left whole (or in fewer parts) because
+    # no seam showed between them (sacks pressed together, a far camera's blur), whose every
+    # fit was rejected, is split all the same; its parts' fits replace it where one holds
+    retry = [
+        i
+        for i, inst in enumerate(split)
+        if ctx.cfg.split
+        and all(isinstance(f, Rejected) for f in finals if f.instance == i)
+        and _area_ratio(ctx, i) >= ctx.cfg.split_ratio
+    ]
+    if retry:
+        again = [instance_jobs(ctx, i, seam=False) for i in retry]
+        again = [
+            (i, inst)
+            for i, inst in zip(retry, again, strict=True)
+            if len(inst.jobs) > len(split[i].jobs)
+        ]
+        if again:
+            fits, _ = _fit_split(ctx, run, [inst for _, inst in again], [i for i, _ in again])
+            for i, _ in again:
+                mine = [f for f in fits if f.instance == i]
+                if any(isinstance(f, Candidate) for f in mine):
+                    finals = [f for f in finals if f.instance != i] + mine
+    return _Fits(finals, t_split, t_coarse, time.perf_counter())
+
+
+def _area_ratio(ctx: FitContext, i: int) -> float:
+    """Instance ``i``'s footprint on the support plane over the template's."""
+    pts = ctx.segmentation.instances[i].points
+    xy = plane_coords(pts, ctx.segmentation.plane.normal)
+    return footprint_area(xy) / max(ctx.footprint, 1e-9)
+
+
+def _fit_split(
+    ctx: FitContext,
+    run: Callable[[Callable, Iterable], Iterable],
+    split: list,
+    ids: list[int] | None = None,
+) -> tuple[list[Candidate | Rejected], float]:
+    """The coarse and final fits of the bags of split instances (``instance_jobs``; ``ids``:
+    their instance numbers, ``0..`` by default), and when the coarse fits ended."""
+    ids = list(range(len(split))) if ids is None else ids
     jobs = [job for inst in split for job in inst.jobs]
     fits = iter(list(run(lambda job: coarse_fit(ctx, job), jobs)))
     parts = []
-    for i, inst in enumerate(split):
+    for i, inst in zip(ids, split, strict=True):
         parts += instance_parts(ctx, i, inst, [next(fits) for _ in inst.jobs])
     t_coarse = time.perf_counter()
-    finals = list(run(lambda part: final_fit(ctx, part), parts))
-    return _Fits(finals, t_split, t_coarse, time.perf_counter())
+    return list(run(lambda part: final_fit(ctx, part), parts)), t_coarse
 
 
 def _fit_on_threads(ctx: FitContext) -> _Fits:
