@@ -79,14 +79,20 @@ def test_resume_follows_the_configs_learning_rate_schedule(tmp_path, synthetic_d
     from bagreg.train.loop import train
 
     # two epochs of 50 batches at a step of 8 epochs; resumed at epoch 2 with a step of 1
-    run = train(tiny_config(tmp_path, "sched", optim={"batch_size": 4, "epochs": 2, "lr": 1e-3,
-                                                       "lr_step_epochs": 8}),
-                quiet=True)
+    run = train(
+        tiny_config(
+            tmp_path, "sched", optim={"batch_size": 4, "epochs": 2, "lr": 1e-3, "lr_step_epochs": 8}
+        ),
+        quiet=True,
+    )
     blob = safe_load(run / "checkpoint.pt")
     assert blob["epoch"] == 2 and blob["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-3)
-    cfg = tiny_config(tmp_path, "sched", optim={"batch_size": 4, "epochs": 3, "lr": 1e-3,
-                                                 "lr_step_epochs": 1, "lr_gamma": 0.5},
-                      max_steps=101)
+    cfg = tiny_config(
+        tmp_path,
+        "sched",
+        optim={"batch_size": 4, "epochs": 3, "lr": 1e-3, "lr_step_epochs": 1, "lr_gamma": 0.5},
+        max_steps=101,
+    )
     train(cfg, resume=run / "checkpoint.pt", quiet=True)
     blob = safe_load(run / "checkpoint.pt")
     # the rate a run started with the new schedule has in epoch 3: 1e-3 x 0.5^2
