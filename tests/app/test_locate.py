@@ -61,11 +61,13 @@ def test_locate_one_undeformed_bag_in_the_base_frame():
     assert {"confidence", "coverage", "free_space", "fill", "in_view"} <= set(out["bags"][0])
 
 
-def test_sacks_stand_on_the_pallet_deck_not_on_the_larger_floor():
+def test_sacks_stand_on_the_pallet_deck_not_on_the_larger_floor(monkeypatch):
     """A pallet world scene (seed 6: one cement sack on a deck 0.13 m over a floor that fills
     most of the view): the support is the deck, the plane with the sack on it, and the sack
     is located; with the largest plane (the floor) as support the deck is an instance of
-    its own and the sack is lost in it."""
+    its own and the sack is lost in it, but for the second chance (an instance of several
+    sacks' area whose fit failed is split), which finds it less well."""
+    import bagreg.app.locate as loc
     from bagreg.app.locate import LocateConfig
 
     scene = render_scene(6, SceneConfig(kind="sacks", world="pallet"))
@@ -76,7 +78,11 @@ def test_sacks_stand_on_the_pallet_deck_not_on_the_larger_floor():
     T_true = scene.T_base_world @ scene.bags[0].T_world_bag
     assert np.linalg.norm(res.bags[0].T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.005
     old = locate(cloud, template, scene.T_base_camera, LocateConfig(support="largest"))
-    assert not old.bags
+    assert len(old.bags) == 1
+    assert np.linalg.norm(old.bags[0].T_frame_bag[:3, 3] - T_true[:3, 3]) < 0.01
+    assert old.bags[0].confidence < res.bags[0].confidence
+    monkeypatch.setattr(loc, "_area_ratio", lambda ctx, i: 0.0)  # no second chance
+    assert not locate(cloud, template, scene.T_base_camera, LocateConfig(support="largest")).bags
     with pytest.raises(BagregError, match="packages or largest"):
         locate(cloud, template, scene.T_base_camera, LocateConfig(support="floor"))
 
