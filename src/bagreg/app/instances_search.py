@@ -160,24 +160,12 @@ def score_at(
     ``top`` (bool) and ``edge`` (float, as ``score_maps``') maps, sampled every cell; with
     ``view`` (bool, the cells in view; ``edge`` 0 outside it), on its part in view as
     ``score_maps`` scores it."""
-    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
-    R = np.array([[c, s], [-s, c]])  # footprint (u, v) -> support (x, y): p = (u, v) @ R
 
     def look(u: np.ndarray, v: np.ndarray, m: np.ndarray | None) -> np.ndarray:
-        xy = np.stack([u.ravel(), v.ravel()], axis=1) @ R + [cand.x, cand.y]
-        if m is None:  # everything in view
-            return np.ones(len(xy))
-        rc = hm.cell_of(xy)
-        ok = (rc >= 0).all(axis=1) & (rc[:, 0] < m.shape[0]) & (rc[:, 1] < m.shape[1])
-        out = np.zeros(len(xy), dtype=float)
-        out[ok] = m[rc[ok, 0], rc[ok, 1]]
-        return out
+        return _look(cand, hm, u, v, m)
 
     hl, hw, step = fp.length / 2, fp.width / 2, hm.cell
-    u, v = np.meshgrid(
-        np.arange(-hl + CORE_MARGIN, hl - CORE_MARGIN, step) + step / 2,
-        np.arange(-hw + CORE_MARGIN, hw - CORE_MARGIN, step) + step / 2,
-    )
+    u, v = _core_uv(fp, step)
     t, val, seen = look(u, v, top), look(u, v, np.isfinite(hm.height)), look(u, v, view)
     if val.sum() < MIN_VALID * seen.sum() or seen.mean() < MIN_IN_VIEW:
         return -np.inf
@@ -198,6 +186,30 @@ def score_at(
         return -np.inf
     lowest = np.sort(sides)[:2].mean()
     return float(lowest - FILL_WEIGHT * (1.0 - t.sum() / val.sum()))
+
+
+def _core_uv(fp: Footprint, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The centres ``u, v`` (footprint frame, a grid ``step`` apart) sampling a footprint's
+    core: the footprint less ``CORE_MARGIN`` all round."""
+    hl, hw = fp.length / 2 - CORE_MARGIN, fp.width / 2 - CORE_MARGIN
+    return np.meshgrid(np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2)
+
+
+def _look(
+    cand: Candidate, hm: HeightMap, u: np.ndarray, v: np.ndarray, m: np.ndarray | None
+) -> np.ndarray:
+    """Map ``m``'s values (0 off the map; 1 everywhere when ``m`` is ``None``) at footprint
+    points ``u, v`` of ``cand``'s pose, flattened."""
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    R = np.array([[c, s], [-s, c]])  # footprint (u, v) -> support (x, y): p = (u, v) @ R
+    xy = np.stack([u.ravel(), v.ravel()], axis=1) @ R + [cand.x, cand.y]
+    if m is None:  # everything in view
+        return np.ones(len(xy))
+    rc = hm.cell_of(xy)
+    ok = (rc >= 0).all(axis=1) & (rc[:, 0] < m.shape[0]) & (rc[:, 1] < m.shape[1])
+    out = np.zeros(len(xy), dtype=float)
+    out[ok] = m[rc[ok, 0], rc[ok, 1]]
+    return out
 
 
 class TopCells(NamedTuple):
@@ -623,15 +635,7 @@ def _own_top(
 def _free_fill(cand: Candidate, fp: Footprint, hm: HeightMap, free: np.ndarray) -> float:
     """The fraction of ``cand``'s core (its footprint less ``CORE_MARGIN``) on ``free`` cells
     (cells off the map count as not free)."""
-    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
-    hl, hw = fp.length / 2 - CORE_MARGIN, fp.width / 2 - CORE_MARGIN
-    u, v = np.meshgrid(
-        np.arange(-hl, hl, hm.cell) + hm.cell / 2, np.arange(-hw, hw, hm.cell) + hm.cell / 2
-    )
-    xy = np.stack([u.ravel(), v.ravel()], axis=1) @ np.array([[c, s], [-s, c]]) + [cand.x, cand.y]
-    rc = hm.cell_of(xy)
-    ok = (rc >= 0).all(axis=1) & (rc[:, 0] < free.shape[0]) & (rc[:, 1] < free.shape[1])
-    return float(free[rc[ok, 0], rc[ok, 1]].sum() / max(len(xy), 1))
+    return float(_look(cand, hm, *_core_uv(fp, hm.cell), free).mean())
 
 
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
@@ -742,16 +746,15 @@ def search(
     regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
     band = max(OWN_BAND, NOISE_BAND * noise)
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
-    # the cells of the cartons found so far: not top for any other, like a dip (a found
-    # carton's side is then an edge for its neighbour where the gap between them is blurred)
-    claimed = np.zeros(hm.height.shape, dtype=bool)
+    # the dips and the cells of the cartons found so far: a found carton's top is no other's
+    # (its side is then an edge for its neighbour where the gap between them is blurred);
+    # the top masks hold no dip, so on them ``blocked`` is the claimed cells
     blocked = dips.copy()
 
     def claim(c: Candidate) -> None:
         fp = footprints[c.template]
         w = window(hm, c.x, c.y, np.hypot(fp.length, fp.width) / 2 + hm.cell)
-        claimed[w.index] |= c.contains(w.xy, fp).reshape(w.shape)
-        blocked[w.index] |= claimed[w.index]
+        blocked[w.index] |= c.contains(w.xy, fp).reshape(w.shape)
 
     def examine(i: int) -> Candidate | None:
         """Coarse candidate ``i`` refined, fitted to its outline and re-scored on its own
@@ -773,8 +776,8 @@ def search(
         t, k = start.template, start.layer
         seen = views.get((t, k))
         cells = tops[t, k][1]
-        if claimed.any():  # a found carton's top is no other's
-            free = ~claimed.ravel()[flat[t, k]]
+        if found:  # a found carton's top is no other's
+            free = ~blocked.ravel()[flat[t, k]]
             cells = TopCells(cells.xy[free], cells.z[free])
         c = refine(start, fp, hm, grad, cells, regions[t, k], cut)
         fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut)
@@ -924,7 +927,7 @@ def search(
             fp = footprints[t]
             if abs(k * fp.height - f.z_top) > 2 * top_band(fp.height):
                 continue
-            free = m & ~claimed
+            free = m & ~blocked
             for turn in (0, 1):  # its length along f's length, or across
                 half_t = np.array([fp.length, fp.width])[[turn, 1 - turn]] / 2
                 for a, sign in ((0, 1), (0, -1), (1, 1), (1, -1)):  # f's side: its normal
