@@ -138,6 +138,33 @@ def test_no_cartons_invented(cartons):
     assert find_cartons(_points(scene), parse_templates(SPECS)).cartons == []
 
 
+def test_cartons_filling_the_view_stand_on_a_deck_inferred_under_them():
+    """A camera 0.86 m over a full layer of touching cartons sees only their tops (no deck,
+    no floor): their support is inferred a carton's height under the tops, the cartons are
+    found at the deck's height, and the result says the support was inferred."""
+    from bagreg.app.locate import locate
+
+    L, W, H = SMALL
+    cx, cy = DECK_SIZE[0] / 2, DECK_SIZE[1] / 2
+    grid = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)]
+    cartons = [
+        Carton(cx + i * (L + 0.004), cy + j * (W + 0.004), DECK_HEIGHT, 0.0, L, W, H)
+        for i, j in grid
+    ]
+    scene = render(0, cartons, machine_frame=False, tilt_deg=0.0, camera_height=1.2)
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    res = locate(
+        pts[np.isfinite(pts).all(axis=1)], "box:{}x{}x{}".format(*SMALL), scene.T_base_camera
+    )
+    assert len(res.bags) >= 3
+    for b in res.bags:
+        d = min(np.hypot(b.T_frame_bag[0, 3] - c.x, b.T_frame_bag[1, 3] - c.y) for c in cartons)
+        assert d < 0.005
+        assert b.T_frame_bag[2, 3] == pytest.approx(DECK_HEIGHT, abs=0.005)
+    assert res.settings["support_plane"]["inferred_from_tops_offset_camera"] is not None
+    assert any("deck is out of sight" in w for w in res.warnings)
+
+
 def test_support_prefers_the_deck_over_the_floor():
     scene = render(3)
     pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)

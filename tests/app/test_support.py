@@ -66,3 +66,68 @@ def test_no_plane_in_a_noisy_cloud(rng):
     from bagreg.app.support import parallel_planes
 
     assert parallel_planes(rng.uniform([-1, -1, 1], [1, 1, 3], (50000, 3))) == []
+
+
+def test_a_plane_spread_is_its_own_points_not_what_lies_near_it(rng):
+    """Points within a few centimetres of a deck that are not of it (the cartons' lowest
+    sides) widen the median absolute deviation; the spread fitted with a uniform background
+    is the deck's own noise."""
+    from bagreg.app.support import plane_noise, plane_spread
+
+    up = np.array([0.0, 0.0, 1.0])
+    deck = rng.normal(0.0, 0.0012, 300)
+    near = rng.uniform(-0.03, 0.03, 450)
+    pts = np.column_stack([rng.uniform(-1, 1, (750, 2)), np.concatenate([deck, near])])
+    assert plane_noise(pts, up, 0.0) > 0.005
+    assert plane_spread(pts, up, 0.0) == pytest.approx(0.0012, rel=0.25)
+    # a plane with no such neighbours: both the same
+    flat = np.column_stack([rng.uniform(-1, 1, (2000, 2)), rng.normal(0.0, 0.004, 2000)])
+    assert plane_spread(flat, up, 0.0) == pytest.approx(plane_noise(flat, up, 0.0), rel=0.1)
+    # a layer with no flat part (sacks' crowns): no narrower spread is made up
+    bumpy = np.column_stack([rng.uniform(-1, 1, (2000, 2)), rng.uniform(-0.03, 0.03, 2000)])
+    assert plane_spread(bumpy, up, 0.0) >= 0.8 * plane_noise(bumpy, up, 0.0)
+
+
+def test_a_deck_seen_from_close_between_cartons_is_the_support(rng):
+    """A camera 0.8 m over 0.2 m cartons: the deck shows in the gaps, among as many points
+    of the cartons' lowest sides within 3 cm of it; the floor, flatter by that measure, is
+    a few points at the frame's edge. The deck is flat all the same, and the support."""
+    from bagreg.app.support import choose_support
+
+    def plane(n, z, sigma):
+        xy = rng.uniform(-0.6, 0.6, (n, 2))
+        return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
+
+    # camera frame looking down (z away from the camera): tops 0.8 m, deck 1.0 m, floor 1.12 m
+    sides = np.column_stack([rng.uniform(-0.6, 0.6, (450, 2)), rng.uniform(0.97, 1.03, 450)])
+    pts = np.concatenate(
+        [plane(15000, 0.8, 0.0012), plane(300, 1.0, 0.0012), sides, plane(250, 1.12, 0.0014)]
+    )
+    assert choose_support(pts, [0.2]).offset == pytest.approx(1.0, abs=0.01)
+
+
+def test_a_deck_out_of_sight_is_inferred_under_the_cartons_tops(rng):
+    """A camera 0.5 m over a full layer of 0.2 m cartons sees only their tops: their support
+    is inferred 0.2 m under them (for cartons; a sack's top is no plane), and a deck in view
+    is never replaced by an inferred one."""
+    from bagreg.app.support import choose_support, support_noise
+
+    def plane(n, z, sigma=0.001):
+        xy = rng.uniform(-0.4, 0.4, (n, 2))
+        return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
+
+    tops = plane(20000, 0.5)
+    sp = choose_support(tops, [0.2], flat_tops=True)
+    assert sp.offset == pytest.approx(0.7, abs=0.005)
+    assert sp.inferred_from == pytest.approx(0.5, abs=0.005)
+    assert sp.score > 0.9
+    assert support_noise(tops, sp) == pytest.approx(0.001, rel=0.2)  # the tops' noise
+    # of two sizes, the tops fit either: the higher support (the lower carton) is taken
+    assert choose_support(tops, [0.15, 0.2], flat_tops=True).offset == pytest.approx(
+        0.65, abs=0.005
+    )
+    assert choose_support(tops, [0.2]).inferred_from is None  # sacks: never inferred
+    # the deck in view (5% of the points): it is the support, in view
+    seen = choose_support(np.concatenate([tops, plane(1000, 0.7)]), [0.2], flat_tops=True)
+    assert seen.inferred_from is None
+    assert seen.offset == pytest.approx(0.7, abs=0.005)

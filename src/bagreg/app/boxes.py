@@ -100,14 +100,14 @@ def find_cartons(
     points may be an ROI's, whose rays end at the ROI, not at the frame's border)."""
     fps = [footprint_of(s) for s in specs]
     if support is None:
-        support = choose_support(points, [s.height for s in specs])
+        support = choose_support(points, [s.height for s in specs], flat_tops=True)
     T_cs = support.T_camera_support()
     T_sc = inverse(T_cs)
     pts_s = points @ T_sc[:3, :3].T + T_sc[:3, 3]
-    from bagreg.app.support import plane_noise
+    from bagreg.app.support import support_noise
 
     view = None if frame is None else view_of(frame, T_cs)
-    res = search(pts_s, fps, noise=plane_noise(points, support.normal, support.offset), view=view)
+    res = search(pts_s, fps, noise=support_noise(points, support), view=view)
     found = []
     for c in res.found:
         fp = fps[c.template]
@@ -258,10 +258,10 @@ def locate_cartons(
     t0 = time.perf_counter()
     res = find_cartons(points, specs, frame=frame)
     t1 = time.perf_counter()
-    from bagreg.app.support import NOISE_INLIERS, plane_noise
+    from bagreg.app.support import NOISE_INLIERS, support_noise
 
     # the checks' inlier distance widened to the depth noise seen on the support plane
-    noise = plane_noise(points, res.support.normal, res.support.offset)
+    noise = support_noise(points, res.support)
     limits = limits._replace(inlier_distance=max(limits.inlier_distance, NOISE_INLIERS * noise))
     bags, rejected = [], []
     claimed = np.zeros(len(points), dtype=bool)

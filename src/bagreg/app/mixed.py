@@ -124,7 +124,13 @@ def locate_packages(
             "normal_camera": sp.normal.tolist(),
             "offset_camera": sp.offset,
             "candidates_offset_score": [list(c) for c in sp.candidates],
+            "inferred_from_tops_offset_camera": sp.inferred_from,
         }
+        if sp.inferred_from is not None:
+            warnings.append(
+                "no plane in view holds the cartons (the deck is out of sight): their support "
+                f"was taken {sp.offset - sp.inferred_from:.3f} m under their tops' plane"
+            )
         settings["depth_noise_m"] = res.depth_noise
         settings["inlier_distance_m"] = res.inlier_distance
     single = replace(cfg, roi=None) if hasattr(cfg, "roi") else cfg

@@ -39,15 +39,26 @@ MAX_TILT_DEG = 6.0
 #: 5 cm apart in height stay apart (at 6 degrees the 0.40 x 0.30 x 0.20 carton's band took
 #: in the 0.25 m tops of the larger ones on the synthetic pallets, and 3 of 260 were lost)
 LEAN_BAND_DEG = 3.0
-#: a plane is flat enough to stand on when its points' spread (``plane_noise``) is at most
-#: this many times the flattest plane's in view, plus this (metres: the 1 mm depth steps)
-FLAT_RATIO, FLAT_SLACK = 2.0, 0.002
+#: a plane is flat enough to stand on when its points' spread (``plane_spread``) is at most
+#: this many times the flattest plane's in view, plus this (metres: the 1 mm depth steps).
+#: (1.5, not the 2 it was with the median absolute deviation: the fitted spread of a layer
+#: of sacks' crowns is a little narrower, and a pellet sack's crowns, 8.4 mm against the
+#: deck's 3.5, passed at 2 in mixed structured-light scene 33)
+FLAT_RATIO, FLAT_SLACK = 1.5, 0.002
+#: ``plane_spread``: the plane's own points must be at least this fraction of those near it,
+#: and their mean within ``PLANE_DISTANCE`` of it, for their spread to stand for the plane's
+SPREAD_MIN_SHARE = 0.2
 #: planes whose support score is at least this fraction of the best one's are all supports;
 #: the highest of them is chosen (a deck with packages on it, not the floor under the pallet).
 #: Low, because a deck 0.10-0.15 m high over the floor makes the floor score as a support
 #: for packages of that height: with one or two sacks on a deck, the deck scored 0.2-0.4 of
 #: the floor (pallet world, seeds 1, 2, 5, 6; at 0.5 the floor was chosen there)
 TIE_FRACTION = 0.1
+#: ``choose_support(flat_tops=True)``: where no plane in view has this fraction of the points
+#: standing on it as package tops, the deck is taken as out of sight (a camera close over a
+#: full layer sees only its tops; one far up sees the floor and the tops, the deck between
+#: touching cartons lost in its noise) and inferred a template's height under the tops
+MIN_SUPPORT_SCORE = 0.02
 
 
 @dataclass(frozen=True)
@@ -122,12 +133,15 @@ class SupportPlane(NamedTuple):
         offset: the plane's ``d``, metres.
         score: the fraction of the points that stand as package tops on it.
         candidates: ``(offset, score)`` of each parallel plane that was considered.
+        inferred_from: ``None`` for a plane in view; for one inferred under the packages'
+            tops (``choose_support(flat_tops=True)``), the offset of the tops' plane.
     """
 
     normal: np.ndarray
     offset: float
     score: float
     candidates: list[tuple[float, float]]
+    inferred_from: float | None = None
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` heights above the plane (positive on the camera's side)."""
@@ -161,6 +175,35 @@ def plane_noise(points: np.ndarray, normal: np.ndarray, offset: float) -> float:
     if len(r) < 100:
         return 0.0
     return float(1.4826 * np.median(np.abs(r - np.median(r))))
+
+
+def plane_spread(points: np.ndarray, normal: np.ndarray, offset: float) -> float:
+    """The spread (metres) of a plane's own points among the points ``(N, 3)`` within
+    ``3 * PLANE_DISTANCE`` of it: the standard deviation of a normal distribution fitted to
+    their distances, together with a uniform one for what lies near the plane but is not of
+    it (expectation-maximisation). What a deck's band also holds (the lowest centimetres of
+    the cartons' sides, the wood under its boards) widens ``plane_noise``'s median absolute
+    deviation several times over: seen from 0.8 m, a deck between touching cartons spread
+    14 mm by it and 1.2 mm by this, against the floor's 1.5 mm. ``plane_noise``'s value when
+    no normal part holds ``SPREAD_MIN_SHARE`` of the points or its mean lies off the plane."""
+    mad = plane_noise(points, normal, offset)
+    stride = max(1, len(points) // PLANE_POINTS)
+    half = 3 * PLANE_DISTANCE
+    r = points[::stride] @ normal + offset
+    r = r[np.abs(r) <= half]
+    if len(r) < 100 or mad <= 0.0:
+        return mad
+    sigma, mean, share = mad, 0.0, 0.5
+    for _ in range(50):
+        g = share * np.exp(-0.5 * ((r - mean) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
+        w = g / (g + (1.0 - share) / (2 * half))
+        share = float(w.mean())
+        if share < SPREAD_MIN_SHARE:
+            return mad
+        mean = float(w @ r / w.sum())
+        # not below a quarter of the 1 mm depth steps' own spread
+        sigma = max(float(np.sqrt(w @ (r - mean) ** 2 / w.sum())), 0.00025)
+    return sigma if abs(mean) <= PLANE_DISTANCE else mad
 
 
 def _stands_out(counts: np.ndarray, p: int, w: int) -> bool:
@@ -226,10 +269,33 @@ def top_band(height: float, half_diagonal: float = 0.0) -> float:
     return max(TOP_BAND, TOP_BAND_FRACTION * height) + lean
 
 
-def choose_support(points: np.ndarray, heights: list[float], seed: int = 0) -> SupportPlane:
+def support_noise(points: np.ndarray, support: SupportPlane) -> float:
+    """The depth noise (``plane_noise``) of ``points`` on the support plane, or on the tops'
+    plane where the support was inferred under them (no point lies on it)."""
+    offset = support.offset if support.inferred_from is None else support.inferred_from
+    return plane_noise(points, support.normal, offset)
+
+
+def _support_score(sub: np.ndarray, n: np.ndarray, d: float, heights: list[float]) -> float:
+    """The fraction of points ``sub`` standing as the tops of packages of ``heights`` on the
+    plane ``(n, d)``."""
+    h = sub @ n + d
+    on = np.zeros(len(sub), dtype=bool)
+    for top in heights:
+        on |= np.abs(h - top) <= top_band(top)
+    return float(on.mean())
+
+
+def choose_support(
+    points: np.ndarray, heights: list[float], seed: int = 0, flat_tops: bool = False
+) -> SupportPlane:
     """The support plane under the packages of the given top ``heights`` (metres above their
     own bottom), among the planes parallel to the dominant one in ``points`` (camera frame,
-    the ROI's points when one is set)."""
+    the ROI's points when one is set).
+
+    ``flat_tops``: the packages' tops are planes (cartons). Where no plane in view scores
+    ``MIN_SUPPORT_SCORE``, the support may then be inferred a template's height under the
+    highest flat plane (``SupportPlane.inferred_from``), where that scores better."""
     planes = parallel_planes(points, seed)
     if not planes:
         raise BagregError(
@@ -238,22 +304,25 @@ def choose_support(points: np.ndarray, heights: list[float], seed: int = 0) -> S
         )
     stride = max(1, len(points) // PLANE_POINTS)
     sub = points[::stride]
-    scores = []
-    for n, d in planes:
-        h = sub @ n + d
-        on = np.zeros(len(sub), dtype=bool)
-        for top in heights:
-            on |= np.abs(h - top) <= top_band(top)
-        scores.append(float(on.mean()))
+    scores = [_support_score(sub, n, d, heights) for n, d in planes]
     # only flat planes can be supports: a layer of sacks' crowns is a peak of the height
     # histogram too, but a bumpy one (its spread several times the floor's or deck's)
-    spread = [plane_noise(sub, n, d) for n, d in planes]
+    spread = [plane_spread(sub, n, d) for n, d in planes]
     flattest = min(spread)
     for k, sp in enumerate(spread):
         if sp > FLAT_RATIO * flattest + FLAT_SLACK:
             scores[k] = -1.0
     cands = [(d, s) for (_, d), s in zip(planes, scores, strict=True)]
     best = max(scores)
+    if flat_tops and best < MIN_SUPPORT_SCORE:
+        # the highest flat plane as the packages' tops, each template's height under it; of
+        # equal scores (one set of tops fits either height), the higher plane
+        k = next(k for k, s in enumerate(scores) if s >= 0.0)
+        n, d = planes[k]
+        under = sorted((d + h, _support_score(sub, n, d + h, heights)) for h in heights)
+        v_offset, v_score = max(under, key=lambda o: o[1])  # max keeps the first of a tie
+        if v_score >= MIN_SUPPORT_SCORE and v_score > best:
+            return SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
     if best <= 0.0:  # nothing at a template's height: the highest flat plane with points above
         above = [
             float((sub @ n + d > 2 * PLANE_DISTANCE).mean()) if scores[k] >= 0 else 0.0

@@ -94,8 +94,10 @@ def render(
     noise: float = 0.003,
     invalid: float = 0.09,
     tilt_deg: float = 8.0,
+    camera_height: float = 2.3,
 ) -> CartonScene:
-    """A depth frame of ``cartons`` (default ``layout(rng)``) on the deck, seen from 2.3 m."""
+    """A depth frame of ``cartons`` (default ``layout(rng)``) on the deck, seen from
+    ``camera_height`` metres over the floor, aimed at the deck's centre."""
     rng = np.random.default_rng(seed)
     cartons = layout(rng) if cartons is None else cartons
     obstacles = []
@@ -112,7 +114,7 @@ def render(
     R = R_down @ tilt
     target = np.array([DECK_SIZE[0] / 2, DECK_SIZE[1] / 2, DECK_HEIGHT])
     z_axis = R[:, 2]
-    pos = target - z_axis * ((2.3 - DECK_HEIGHT) / -z_axis[2])
+    pos = target - z_axis * ((camera_height - DECK_HEIGHT) / -z_axis[2])
     T_base_camera = make_transform(R, pos)
     K = INTRINSICS
     canvas = Canvas.empty(K.height, K.width)
