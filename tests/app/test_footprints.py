@@ -175,3 +175,28 @@ def test_support_prefers_the_deck_over_the_floor():
     assert any(abs(d - floor) < 0.01 for d, _ in sup.candidates)  # the floor was considered
     up = scene.T_base_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     assert sup.normal @ up > np.cos(np.radians(1.0))
+
+
+@pytest.mark.parametrize("pitch, roll", [(5.0, 3.0), (3.0, 5.0)])
+def test_a_carton_resting_on_an_edge_is_found(rng, pitch, roll):
+    """A carton that leans rests on its lowest edge: its top rises from the layer's height
+    to 5 cm above it at the far corner, and all of it is its top."""
+    from bagreg.app.instances_search import search
+    from bagreg.geometry import euler_to_matrix
+
+    L, W, H = SMALL
+    R = euler_to_matrix(np.array([20.0, pitch, roll]), "ZYX")
+    lift = 0.5 * (L * np.sin(np.radians(pitch)) + W * np.sin(np.radians(roll)))
+    centre = np.array([0.1, -0.05, H / 2 + lift])
+    uv = rng.uniform([-L / 2, -W / 2], [L / 2, W / 2], (6000, 2))
+    top = np.column_stack([uv, np.full(len(uv), H / 2)]) @ R.T + centre
+    deck = rng.uniform(-0.6, 0.6, (30000, 2))
+    d = (deck - centre[:2]) @ R[:2, :2]  # in the carton's axes (nearly: it leans 5 degrees)
+    deck = deck[(np.abs(d[:, 0]) > L / 2 + 0.01) | (np.abs(d[:, 1]) > W / 2 + 0.01)]
+    pts = np.concatenate([top, np.column_stack([deck, np.zeros(len(deck))])])
+    pts[:, 2] += rng.normal(0.0, 0.002, len(pts))
+    assert top[:, 2].max() > H + 0.045
+    found = search(pts, [Footprint(L, W, H)]).found
+    assert len(found) == 1
+    top_centre = centre + R @ [0.0, 0.0, H / 2]
+    assert np.hypot(found[0].x - top_centre[0], found[0].y - top_centre[1]) < 0.005

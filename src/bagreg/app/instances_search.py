@@ -33,7 +33,7 @@ from bagreg.app.footprints import (
     height_map,
     top_mask,
 )
-from bagreg.app.support import top_band
+from bagreg.app.support import LEAN_BAND_DEG, top_band
 
 #: a refined candidate is re-scored on the cells within this of its own top plane (metres),
 #: or ``NOISE_BAND`` times the frame's depth noise where that is more, and kept when it scores
@@ -665,10 +665,13 @@ def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, n
     """``(layer, top mask)`` of each layer of a template that holds enough top cells."""
     need = MIN_LAYER_FILL * fp.length * fp.width / hm.cell**2
     out = []
+    half_diagonal = np.hypot(fp.length, fp.width) / 2
+    band = top_band(fp.height, half_diagonal)
+    # a carton that leans rests on its lowest edge: its top rises from the layer's height
+    # by up to its length times the lean's sine (the band's lean once more above)
+    up = half_diagonal * np.sin(np.radians(LEAN_BAND_DEG))
     for k in range(1, MAX_LAYERS + 1):
-        m = top_mask(
-            hm, k * fp.height, top_band(fp.height, np.hypot(fp.length, fp.width) / 2), dips
-        )
+        m = top_mask(hm, k * fp.height + 0.5 * up, band + 0.5 * up, dips)
         if m.sum() >= need:
             out.append((k, m))
     return out
