@@ -89,3 +89,23 @@ def test_sack_by_size_uses_the_parametric_model():
     assert np.linalg.norm(res.bags[0].T_frame_bag[:3, 3] - T_camera_bag[:3, 3]) < 0.01
     out = json.loads(json.dumps(res.to_json()))
     assert out["bags"][0]["template"] == "sack:0.7x0.45x0.13"
+
+
+def test_sacks_of_a_mixed_pallet_stand_on_the_cartons_deck():
+    """On a mixed pallet the sacks stand on the deck the cartons were found on. Of the points
+    the cartons leave, the sack's own choice of plane took a layer 9 cm over the deck (its
+    crowns with the cartons' rims), and its fit was rejected as sunk (stereo mixed scene
+    10001, camera 1.9 m over the deck)."""
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(10001, SceneConfig(kind="mixed", world="pallet"), sensor="stereo")
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    sack = next(b for b in scene.bags if b.kind == "sack")
+    T = scene.T_base_world @ sack.T_world_bag
+    mine = [b for b in res.bags if b.template == sack.template]
+    assert any(np.linalg.norm(b.T_frame_bag[:3, 3] - T[:3, 3]) < 0.02 for b in mine)
+    deck = res.settings["support_plane"]
+    own = res.settings["per_template"][sack.template]["support_plane"]
+    assert own["offset_camera"] == pytest.approx(deck["offset_camera"])

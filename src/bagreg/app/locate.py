@@ -255,8 +255,12 @@ def locate(
     T_base_camera: np.ndarray | None = None,
     cfg: LocateConfig | None = None,
     preprocess_cfg: PreprocessConfig | None = None,
+    support: tuple[np.ndarray, float] | None = None,
 ) -> LocateResult:
-    """Finds the bags of ``template`` in a camera-frame cloud ``(N, 3)`` (metres)."""
+    """Finds the bags of ``template`` in a camera-frame cloud ``(N, 3)`` (metres).
+    ``support``: the plane the packages stand on, camera frame ``(normal, offset)``, where it
+    is known already (a mixed pallet's, found with its cartons, whose tops are planes);
+    otherwise, with ``cfg.support = "packages"``, chosen among the planes in view."""
     cfg = cfg or LocateConfig()
     from bagreg.app.templates import parse_templates
 
@@ -274,8 +278,14 @@ def locate(
     sample, warnings = _raw_sample(points)
     if cfg.support not in ("packages", "largest"):
         raise BagregError(f"locate support {cfg.support!r}: choose packages or largest")
-    support = None
-    if preprocess_cfg.plane.enabled and cfg.support == "packages" and len(sample) >= 3:
+    if support is not None and not preprocess_cfg.plane.enabled:
+        support = None
+    if (
+        support is None
+        and preprocess_cfg.plane.enabled
+        and cfg.support == "packages"
+        and len(sample) >= 3
+    ):
         from bagreg.app.support import choose_support
 
         sp = choose_support(sample, [float(np.ptp(tmpl.points[:, 2]))])

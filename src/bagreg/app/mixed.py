@@ -6,8 +6,9 @@
 2. the box templates' cartons are found together by their footprints (``boxes``), each with
    the template whose footprint explains it best, and their points claimed;
 3. each other template (a sack, a file) is located by ``locate``'s own path on the points
-   left, and where two templates fitted the same package, the better-supported fit (inlier
-   fraction times coverage) is kept and the other reported as a duplicate;
+   left, on the cartons' support plane where cartons were found on it (the same deck), and
+   where two templates fitted the same package, the better-supported fit (inlier fraction
+   times coverage) is kept and the other reported as a duplicate;
 4. the pick order is ``locate``'s (top layer first, then nearest the base), and the settings
    used (templates, ROI, support plane) are echoed in the result.
 """
@@ -113,6 +114,7 @@ def locate_packages(
         "roi_frame": frame,
     }
     boxes = [s for s in specs if s.kind == "box"]
+    deck = None
     if boxes:
         res = _cartons(pts, cand, boxes, T_fc, cfg)
         bags += res.bags
@@ -120,13 +122,15 @@ def locate_packages(
         timing.update(res.timing_ms)
         cand = cand[~res.claimed]
         sp = res.support
+        if res.bags and getattr(cfg, "support", "packages") == "packages":  # cartons on it
+            deck = (sp.normal, sp.offset)
         settings["support_plane"] = {
             "normal_camera": sp.normal.tolist(),
             "offset_camera": sp.offset,
             "candidates_offset_score": [list(c) for c in sp.candidates],
             "inferred_from_tops_offset_camera": sp.inferred_from,
         }
-        if sp.inferred_from is not None:
+        if sp.inferred_from is not None and res.bags:
             warnings.append(
                 "no plane in view holds the cartons (the deck is out of sight): their support "
                 f"was taken {sp.offset - sp.inferred_from:.3f} m under their tops' plane"
@@ -138,7 +142,9 @@ def locate_packages(
         if len(cand) < 3:
             warnings.append(f"no points left for {s.name} (the cartons claimed them all)")
             continue
-        r = locate(cand, s.source or s.name, T_base_camera, single, preprocess_cfg)
+        # on the cartons' support plane: the sacks stand on the same deck, and of the
+        # points the cartons left, a sack's crowns or the cartons' rims can look like it
+        r = locate(cand, s.source or s.name, T_base_camera, single, preprocess_cfg, deck)
         bags += r.bags
         rejected += r.rejected
         warnings += r.warnings
