@@ -278,14 +278,9 @@ def locate(
     sample, warnings = _raw_sample(points)
     if cfg.support not in ("packages", "largest"):
         raise BagregError(f"locate support {cfg.support!r}: choose packages or largest")
-    if support is not None and not preprocess_cfg.plane.enabled:
+    if not preprocess_cfg.plane.enabled:
         support = None
-    if (
-        support is None
-        and preprocess_cfg.plane.enabled
-        and cfg.support == "packages"
-        and len(sample) >= 3
-    ):
+    elif support is None and cfg.support == "packages" and len(sample) >= 3:
         from bagreg.app.support import choose_support
 
         sp = choose_support(sample, [float(np.ptp(tmpl.points[:, 2]))])

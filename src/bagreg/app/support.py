@@ -169,11 +169,21 @@ def plane_noise(points: np.ndarray, normal: np.ndarray, offset: float) -> float:
     """The depth noise (metres, a robust standard deviation: 1.4826 x the median absolute
     deviation) of the points ``(N, 3)`` within ``3 * PLANE_DISTANCE`` of the plane; 0 when
     fewer than 100 lie there."""
-    stride = max(1, len(points) // PLANE_POINTS)
-    r = points[::stride] @ normal + offset
-    r = r[np.abs(r) <= 3 * PLANE_DISTANCE]
+    r = _near(points, normal, offset)
     if len(r) < 100:
         return 0.0
+    return _mad_sigma(r)
+
+
+def _near(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """The distances to the plane of the points (a regular subsample of ``PLANE_POINTS``)
+    within ``3 * PLANE_DISTANCE`` of it."""
+    stride = max(1, len(points) // PLANE_POINTS)
+    r = points[::stride] @ normal + offset
+    return r[np.abs(r) <= 3 * PLANE_DISTANCE]
+
+
+def _mad_sigma(r: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(r - np.median(r))))
 
 
@@ -186,13 +196,13 @@ def plane_spread(points: np.ndarray, normal: np.ndarray, offset: float) -> float
     deviation several times over: seen from 0.8 m, a deck between touching cartons spread
     14 mm by it and 1.2 mm by this, against the floor's 1.5 mm. ``plane_noise``'s value when
     no normal part holds ``SPREAD_MIN_SHARE`` of the points or its mean lies off the plane."""
-    mad = plane_noise(points, normal, offset)
-    stride = max(1, len(points) // PLANE_POINTS)
-    half = 3 * PLANE_DISTANCE
-    r = points[::stride] @ normal + offset
-    r = r[np.abs(r) <= half]
-    if len(r) < 100 or mad <= 0.0:
+    r = _near(points, normal, offset)
+    if len(r) < 100:
+        return 0.0
+    mad = _mad_sigma(r)
+    if mad <= 0.0:
         return mad
+    half = 3 * PLANE_DISTANCE
     sigma, mean, share = mad, 0.0, 0.5
     for _ in range(50):
         g = share * np.exp(-0.5 * ((r - mean) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
