@@ -16,6 +16,7 @@ from bagreg.app.footprints import (
     HeightMap,
     coarse_candidates,
     dip_mask,
+    height_map,
     top_mask,
 )
 from bagreg.app.instances_search import overlapping
@@ -200,3 +201,33 @@ def test_a_carton_resting_on_an_edge_is_found(rng, pitch, roll):
     assert len(found) == 1
     top_centre = centre + R @ [0.0, 0.0, H / 2]
     assert np.hypot(found[0].x - top_centre[0], found[0].y - top_centre[1]) < 0.005
+
+
+def test_flying_pixels_under_a_top_edge_leave_the_top_whole(rng):
+    """A depth camera's flying pixels on a carton's edge report depths between its top and
+    what lies behind; along their oblique rays they land inside the top's outline, spread
+    in height (a third of the points of a structured-light frame's last 2 cm there). The
+    height map takes the surface most of a cell's points lie on, so the top keeps its last
+    centimetres and the carton its centre."""
+    from bagreg.app.instances_search import search
+
+    L, W, H = SMALL
+    uv = rng.uniform([-L / 2, -W / 2], [L / 2, W / 2], (40000, 2))
+    top = np.column_stack([uv, np.full(len(uv), H)])
+    deck = rng.uniform(-0.6, 0.6, (150000, 2))
+    deck = deck[(np.abs(deck[:, 0]) > L / 2 + 0.01) | (np.abs(deck[:, 1]) > W / 2 + 0.01)]
+    # along the +y side, within 2 cm inside it, half as many flying points as top points
+    near = uv[uv[:, 1] > W / 2 - 0.02]
+    flying = np.column_stack([near[::2], rng.uniform(0.0, H - 0.03, len(near[::2]))])
+    pts = np.concatenate([top, np.column_stack([deck, np.zeros(len(deck))]), flying])
+    pts[:, 2] += rng.normal(0.0, 0.001, len(pts))
+
+    rc = height_map(pts, 0.005).cell_of(near)
+    strip = height_map(pts, 0.005, tol=0.008).height[rc[:, 0], rc[:, 1]]
+    assert np.mean(np.abs(strip - H) < 0.004) > 0.95
+    mean = height_map(pts, 0.005).height[rc[:, 0], rc[:, 1]]
+    assert np.median(H - mean) > 0.02  # a mean over all of a cell's points falls
+
+    found = search(pts, [Footprint(L, W, H)], noise=0.001).found
+    assert len(found) == 1
+    assert np.hypot(found[0].x, found[0].y) < 0.003

@@ -4,7 +4,8 @@ Touching cartons from above are one surface: no cluster, no plane, no seam separ
 what does is the shallow dip where two cartons' rounded edges meet, and the carton's known
 size. So, in the support plane's frame (``support.SupportPlane``):
 
-1. ``height_map``: the points' mean height per ``CELL`` (NaN where none fell).
+1. ``height_map``: the points' mean height per ``CELL`` (NaN where none fell), over the
+   surface most of the cell's points lie on (a camera's flying pixels are no surface).
 2. ``dip_mask``: valleys, cells more than ``DIP`` below the highest cell within
    ``DIP_RADIUS`` on both sides; ``top_mask``: per template and layer, the cells at that
    layer's top height (within ``support.top_band``) not in a valley: a carton's top face,
@@ -177,15 +178,45 @@ def view_of(points: np.ndarray, T_camera_support: np.ndarray) -> View | None:
     return View(bounds, np.asarray(T_camera_support, np.float64))
 
 
-def height_map(points: np.ndarray, cell: float = CELL) -> HeightMap:
-    """The ``HeightMap`` of support-frame points ``(N, 3)`` (z = height over the plane)."""
+def height_map(points: np.ndarray, cell: float = CELL, tol: float | None = None) -> HeightMap:
+    """The ``HeightMap`` of support-frame points ``(N, 3)`` (z = height over the plane).
+
+    ``tol``: each cell's height is that of the surface most of its points lie on: its points
+    in height order are split where two are more than ``tol`` apart, and a group that holds
+    more than half of them gives the mean (else all do). A depth camera's flying pixels
+    on a carton's edge lie along their rays between the top and what is behind it, so seen
+    from above they fall inside the top's outline, spread in height: under a mean they pull
+    the top's last 1-2 cm down into what looks like a dip. ``None``: the mean of all."""
     lo = points[:, :2].min(axis=0)
     shape = (np.floor(np.ptp(points[:, :2], axis=0)[::-1] / cell).astype(np.int64) + 1).tolist()
     hm = HeightMap(np.empty(shape), lo, cell)
     rc = hm.cell_of(points[:, :2])
     flat = rc[:, 0] * shape[1] + rc[:, 1]
-    n = np.bincount(flat, minlength=shape[0] * shape[1])
-    s = np.bincount(flat, points[:, 2], minlength=shape[0] * shape[1])
+    size = shape[0] * shape[1]
+    z = points[:, 2]
+    if tol is not None and len(z) > 1:
+        # in cell order, and in height order within a cell (one float key sorts both)
+        zmin, span = z.min(), np.ptp(z) * (1.0 + 1e-9) + 1e-12
+        order = np.argsort(flat + (z - zmin) / span)
+        flat, z = flat[order], z[order]
+        new = np.ones(len(z), dtype=bool)  # a group starts at a new cell or after a gap
+        new[1:] = (flat[1:] != flat[:-1]) | (np.diff(z) > tol)
+        first = np.flatnonzero(new)
+        count = np.diff(np.append(first, len(z)))
+        gsum = np.add.reduceat(z, first)
+        gcell = flat[first]  # non-decreasing
+        starts = np.flatnonzero(np.append(True, gcell[1:] != gcell[:-1]))
+        ends = np.append(starts, len(gcell))
+        n_cell = np.add.reduceat(count, starts)
+        h = np.full(size, np.nan)
+        h[gcell[starts]] = np.add.reduceat(gsum, starts) / n_cell  # the mean of all ...
+        # ... or of the group that holds most of the cell's points
+        most = np.repeat(n_cell, np.diff(ends))
+        major = count > 0.5 * most
+        h[gcell[major]] = gsum[major] / count[major]
+        return hm._replace(height=h.reshape(shape))
+    n = np.bincount(flat, minlength=size)
+    s = np.bincount(flat, z, minlength=size)
     with np.errstate(invalid="ignore", divide="ignore"):
         h = np.where(n > 0, s / np.maximum(n, 1), np.nan)
     return hm._replace(height=h.reshape(shape))

@@ -64,6 +64,10 @@ MIN_LAYER_FILL = 0.3
 OWN_MARGIN = 0.005
 #: points more than this below the support plane (the floor around a pallet) are left out
 BELOW_SUPPORT = 0.05
+#: a height-map cell's points are one surface while they follow each other in height within
+#: this (metres: more than a rounded carton edge falls, 10-25 mm) or ``SURFACE_NOISE`` times
+#: the frame's depth noise (``footprints.height_map``)
+SURFACE_GAP, SURFACE_NOISE = 0.008, 3.0
 #: layers searched at most (cartons on cartons of the same kind)
 MAX_LAYERS = 3
 #: the height map's cells are widened where they hold fewer than the first number of points
@@ -698,13 +702,14 @@ def search(
             height_map(points_support[:3] if len(points_support) >= 3 else np.zeros((1, 3)), cell),
             0,
         )
-    hm = height_map(pts, cell)
+    tol = max(SURFACE_GAP, SURFACE_NOISE * noise)
+    hm = height_map(pts, cell, tol)
     # a camera far up samples the support about as densely as the cells: one point a cell
     # or none, in a moire of empty cells that no footprint's core is valid over; there the
     # cells are widened to hold ``CELL_POINTS`` points on average
     density = len(pts) / max(int(np.isfinite(hm.height).sum()), 1)
     if density < MIN_CELL_POINTS:
-        hm = height_map(pts, cell * np.sqrt(CELL_POINTS / density))
+        hm = height_map(pts, cell * np.sqrt(CELL_POINTS / density), tol)
     dips = dip_mask(hm)
     valid = np.isfinite(hm.height)
     grad = gradients(hm)
