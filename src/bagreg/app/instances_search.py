@@ -65,9 +65,13 @@ OWN_MARGIN = 0.005
 #: points more than this below the support plane (the floor around a pallet) are left out
 BELOW_SUPPORT = 0.05
 #: a height-map cell's points are one surface while they follow each other in height within
-#: this (metres: more than a rounded carton edge falls, 10-25 mm) or ``SURFACE_NOISE`` times
-#: the frame's depth noise (``footprints.height_map``)
-SURFACE_GAP, SURFACE_NOISE = 0.008, 3.0
+#: this (metres: ``footprints.DIP``, what makes a dip) or ``SURFACE_NOISE`` times the frame's
+#: depth noise (``footprints.height_map``). Chosen on the development scenes (seeds 0-39,
+#: cartons and mixed, both sensors) against the group of most points (ties to the highest)
+#: and against a 30 mm gap: structured-light cartons within 5 mm and 2 deg 0.962 -> 0.976,
+#: mixed 0.900 -> 0.935, stereo unchanged within a carton or two (the others lost 1-2 points
+#: on stereo)
+SURFACE_GAP, SURFACE_NOISE = DIP, 3.0
 #: layers searched at most (cartons on cartons of the same kind)
 MAX_LAYERS = 3
 #: the height map's cells are widened where they hold fewer than the first number of points
