@@ -109,13 +109,21 @@ def find_cartons(
     view = None if frame is None else view_of(frame, T_cs)
     res = search(pts_s, fps, noise=support_noise(points, support), view=view)
     found = []
+    # each carton looks only at the points in its x range (the frame's points sorted by x
+    # once: 13 cartons' footprint tests over all of a frame's points took ~100 ms)
+    by_x = np.argsort(pts_s[:, 0], kind="stable")
+    xs = pts_s[by_x, 0]
     for c in res.found:
         fp = fps[c.template]
-        near = c.contains(pts_s[:, :2], fp, POINT_MARGIN)
-        near &= pts_s[:, 2] > c.z_top - fp.height + 0.5 * DIP  # not the plane it stands on
-        inside = near & c.contains(pts_s[:, :2], fp, -PLANE_MARGIN)
-        T = _pose(c, fp, pts_s, inside, T_cs)
-        found.append(FoundCarton(c.template, T, c, points[near]))
+        reach = np.hypot(fp.length / 2 + POINT_MARGIN, fp.width / 2 + POINT_MARGIN) + 1e-6
+        lo, hi = np.searchsorted(xs, [c.x - reach, c.x + reach])
+        idx = np.sort(by_x[lo:hi])  # in the points' order
+        sub = pts_s[idx]
+        near = c.contains(sub[:, :2], fp, POINT_MARGIN)
+        near &= sub[:, 2] > c.z_top - fp.height + 0.5 * DIP  # not the plane it stands on
+        inside = near & c.contains(sub[:, :2], fp, -PLANE_MARGIN)
+        T = _pose(c, fp, sub, inside, T_cs)
+        found.append(FoundCarton(c.template, T, c, points[idx[near]]))
     return CartonSearch(found, support, res.considered)
 
 

@@ -168,13 +168,10 @@ def score_at(
     ``top`` (bool) and ``edge`` (float, as ``score_maps``') maps, sampled every cell; with
     ``view`` (bool, the cells in view; ``edge`` 0 outside it), on its part in view as
     ``score_maps`` scores it."""
-
-    def look(u: np.ndarray, v: np.ndarray, m: np.ndarray | None) -> np.ndarray:
-        return _look(cand, hm, u, v, m)
-
     hl, hw, step = fp.length / 2, fp.width / 2, hm.cell
     u, v = _core_uv(fp, step)
-    t, val, seen = look(u, v, top), look(u, v, np.isfinite(hm.height)), look(u, v, view)
+    core = _cells(cand, hm, u, v)  # each grid's cells found once, then read on every map
+    t, val, seen = core.read(top), core.read(np.isfinite(hm.height)), core.read(view)
     if val.sum() < MIN_VALID * seen.sum() or seen.mean() < MIN_IN_VIEW:
         return -np.inf
     off = np.arange(0.0, STRIP, step) + step / 2
@@ -186,10 +183,11 @@ def score_at(
         o, a = np.meshgrid(sign * (hl + off), along_w)
         strips.append((o, a))
         for uu, vv in strips:
-            in_view = look(uu, vv, view)
+            strip = _cells(cand, hm, uu, vv)
+            in_view = strip.read(view)
             # a side out of view says nothing
             if in_view.sum() >= SIDE_IN_VIEW / step * len(off):
-                sides.append(look(uu, vv, edge).sum() / in_view.sum())
+                sides.append(strip.read(edge).sum() / in_view.sum())
     if len(sides) < 2:
         return -np.inf
     lowest = np.sort(sides)[:2].mean()
@@ -203,21 +201,30 @@ def _core_uv(fp: Footprint, step: float) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2)
 
 
-def _look(
-    cand: Candidate, hm: HeightMap, u: np.ndarray, v: np.ndarray, m: np.ndarray | None
-) -> np.ndarray:
-    """Map ``m``'s values (0 off the map; 1 everywhere when ``m`` is ``None``) at footprint
-    points ``u, v`` of ``cand``'s pose, flattened."""
+class _Cells(NamedTuple):
+    """The height-map cells under some footprint points (``_cells``)."""
+
+    rc: np.ndarray  # (K, 2) row, col of the points on the map
+    ok: np.ndarray  # (N,) which points are on the map
+
+    def read(self, m: np.ndarray | None) -> np.ndarray:
+        """Map ``m``'s values at the points, flattened: 0 off the map; 1 everywhere when
+        ``m`` is ``None``."""
+        if m is None:  # everything in view
+            return np.ones(len(self.ok))
+        out = np.zeros(len(self.ok), dtype=float)
+        out[self.ok] = m[self.rc[:, 0], self.rc[:, 1]]
+        return out
+
+
+def _cells(cand: Candidate, hm: HeightMap, u: np.ndarray, v: np.ndarray) -> _Cells:
+    """The cells of ``hm`` under footprint points ``u, v`` of ``cand``'s pose."""
     c, s = np.cos(cand.yaw), np.sin(cand.yaw)
     R = np.array([[c, s], [-s, c]])  # footprint (u, v) -> support (x, y): p = (u, v) @ R
     xy = np.stack([u.ravel(), v.ravel()], axis=1) @ R + [cand.x, cand.y]
-    if m is None:  # everything in view
-        return np.ones(len(xy))
     rc = hm.cell_of(xy)
-    ok = (rc >= 0).all(axis=1) & (rc[:, 0] < m.shape[0]) & (rc[:, 1] < m.shape[1])
-    out = np.zeros(len(xy), dtype=float)
-    out[ok] = m[rc[ok, 0], rc[ok, 1]]
-    return out
+    ok = (rc >= 0).all(axis=1) & (rc[:, 0] < hm.height.shape[0]) & (rc[:, 1] < hm.height.shape[1])
+    return _Cells(rc[ok], ok)
 
 
 class TopCells(NamedTuple):
@@ -643,7 +650,7 @@ def _own_top(
 def _free_fill(cand: Candidate, fp: Footprint, hm: HeightMap, free: np.ndarray) -> float:
     """The fraction of ``cand``'s core (its footprint less ``CORE_MARGIN``) on ``free`` cells
     (cells off the map count as not free)."""
-    return float(_look(cand, hm, *_core_uv(fp, hm.cell), free).mean())
+    return float(_cells(cand, hm, *_core_uv(fp, hm.cell)).read(free).mean())
 
 
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
