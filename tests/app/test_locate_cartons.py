@@ -109,3 +109,24 @@ def test_sacks_of_a_mixed_pallet_stand_on_the_cartons_deck():
     deck = res.settings["support_plane"]
     own = res.settings["per_template"][sack.template]["support_plane"]
     assert own["offset_camera"] == pytest.approx(deck["offset_camera"])
+
+
+def test_a_cartons_yaw_is_its_outlines_not_the_gaps_beside_it():
+    """Cartons of a row jittered a few degrees apart leave wedge-shaped gaps, and the score's
+    1 cm strips outside a carton's sides prefer the yaw that runs along them. The outline fit
+    is exact to a fraction of a degree: its small correction is kept (structured-light
+    carton scene 12031, two 0.25 x 0.18 m cartons near 45 degrees, refined 2.4-2.6 degrees
+    off; their outlines gave 0.0-0.1)."""
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(12031, SceneConfig(kind="cartons", world="pallet"))
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    for i in (5, 10):
+        T = scene.T_base_world @ scene.bags[i].T_world_bag
+        b = min(res.bags, key=lambda b: np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]))
+        assert np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.005
+        R = T[:3, :3].T @ b.T_frame_bag[:3, :3]
+        yaw = np.degrees(np.arctan2(R[1, 0], R[0, 0]))
+        assert abs((yaw + 90.0) % 180.0 - 90.0) < 1.0

@@ -92,6 +92,10 @@ OUTLINE_SIZE_TOL = 0.01
 #: edge facing the deck falls as far as one facing a neighbour, whose dip ends the top: the
 #: same inset all round), or this many times the frame's depth noise where that is more
 OUTLINE_NOISE_BAND = 1.5
+#: ... and its pose is kept when it moved the carton at most this (metres; else only where it
+#: scores at least as well as the refinement's: a fit whose side is a neighbour's, joined
+#: to it, can slide off by centimetres)
+OUTLINE_KEEP = 0.005
 #: ... measured apart only where each end and side has outline points along this fraction
 #: of its length
 OUTLINE_APART = 0.3
@@ -820,7 +824,10 @@ def search(
         # is a neighbour's, joined to it, the fit can slide off)
         if fitted is not c:
             moved = fine(fitted)
-            if moved >= score:
+            # a small correction (the outline is exact to a millimetre or a degree, the score's
+            # 5 mm cells and 1 cm strips are not) is kept while it scores well enough
+            near = np.hypot(fitted.x - c.x, fitted.y - c.y) <= OUTLINE_KEEP
+            if moved >= score or (near and moved >= MIN_OWN_SCORE):
                 c, score = fitted, moved
         if score < MIN_OWN_SCORE:
             return None
