@@ -122,7 +122,7 @@ def locate_packages(
         timing.update(res.timing_ms)
         cand = cand[~res.claimed]
         sp = res.support
-        if res.bags and getattr(cfg, "support", "packages") == "packages":  # cartons on it
+        if res.bags and cfg.support == "packages":  # cartons on it
             deck = (sp.normal, sp.offset)
         settings["support_plane"] = {
             "normal_camera": sp.normal.tolist(),
