@@ -130,3 +130,28 @@ def test_a_cartons_yaw_is_its_outlines_not_the_gaps_beside_it():
         R = T[:3, :3].T @ b.T_frame_bag[:3, :3]
         yaw = np.degrees(np.arctan2(R[1, 0], R[0, 0]))
         assert abs((yaw + 90.0) % 180.0 - 90.0) < 1.0
+
+
+@pytest.mark.slow
+def test_a_far_stereo_cameras_cartons_are_scored_on_their_cells_noise():
+    """A height-map cell's height is the mean of its points: its noise is the camera's over
+    the square root of their number, and the band of a carton's own top is that noise's.
+    With the camera's own noise (11 mm here, the cells' 7 mm), the band took in the 2 cm
+    dip a stereo camera leaves between touching cartons: two cartons scored too low to be
+    kept and a third beside them was lost with them (stereo carton scene 25, camera 2.8 m
+    over the deck)."""
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(25, SceneConfig(kind="cartons", world="pallet"), sensor="stereo")
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    from bagreg.app.templates import parse_templates
+
+    for i in (2, 3, 4):  # the three it lost, each found once with its own size
+        T = scene.T_base_world @ scene.bags[i].T_world_bag
+        near = [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.01]
+        assert [b.template for b in near] == [parse_templates(scene.bags[i].template)[0].name]
+    truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
+    for b in res.bags:  # and nothing where no carton is
+        assert min(np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) for T in truths) < 0.02

@@ -18,9 +18,10 @@ X, Y, YAW = 0.6, 0.5, np.radians(7.0)
 L, W, H = 0.40, 0.30, 0.20
 
 
-def _carton_map(label: bool = True) -> HeightMap:
+def _carton_map(label: bool = True, to_the_edge: bool = False) -> HeightMap:
     """A 0.4 x 0.3 carton top at 0.2 m on a deck at 0: its edges fall 15 mm over their last
-    12 mm; a 10 x 12 cm label 8 cm off centre returns no depth."""
+    12 mm; a 10 x 12 cm label 8 cm off centre returns no depth (``to_the_edge``: the label
+    runs on over the rounded edge of one end)."""
     ys, xs = np.mgrid[0:200, 0:240]
     x, y = (xs + 0.5) * CELL, (ys + 0.5) * CELL
     u = (x - X) * np.cos(YAW) + (y - Y) * np.sin(YAW)
@@ -29,6 +30,8 @@ def _carton_map(label: bool = True) -> HeightMap:
     h = np.where(edge >= 0, H - 0.015 * np.clip(1 - edge / 0.012, 0, 1), 0.0)
     if label:
         h[(np.abs(u - 0.08) < 0.05) & (np.abs(v) < 0.06)] = np.nan
+    if to_the_edge:
+        h[(u > 0.08) & (u < L / 2 + 0.004) & (np.abs(v) < 0.06)] = np.nan
     return HeightMap(h, np.zeros(2), CELL)
 
 
@@ -46,6 +49,17 @@ def test_outline_fit_is_blind_to_a_label_hole():
     top = np.argwhere(np.abs(hm.height - H) < 0.015)
     cx, cy = (top[:, ::-1] + 0.5).mean(axis=0) * CELL
     assert np.hypot(cx - X, cy - Y) > 0.005
+
+
+def test_a_label_over_the_edge_is_not_the_outline():
+    """A label that runs on over the carton's end leaves a hole open to the deck: its edges
+    inside the top are no outline (their points pulled the end 3 cm in, and the fit was
+    refused as another size's: traced so on stereo carton scenes 12 and 22)."""
+    hm = _carton_map(label=False, to_the_edge=True)
+    got = fit_outline(_start(), Footprint(L, W, H), hm, dip_mask(hm), 0.015)
+    assert got is not None
+    assert np.hypot(got.x - X, got.y - Y) < 0.002
+    assert abs(np.degrees(got.yaw - YAW)) < 0.5
 
 
 @pytest.mark.parametrize("size", [(0.45, 0.30), (0.40, 0.35), (0.45, 0.35)])

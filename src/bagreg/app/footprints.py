@@ -282,43 +282,68 @@ def top_mask(hm: HeightMap, top: float, band: float, dips: np.ndarray) -> np.nda
         return (np.abs(hm.height - top) <= band) & ~dips
 
 
-def _rotate(maps: np.ndarray, yaw: float, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """``maps`` ``(K, R, C)`` resampled (nearest cell, 0 outside) on a ``size x size`` grid
-    whose columns run along ``yaw`` and rows along ``yaw + 90``, centred on the maps' centre;
-    and the ``(2, 3)`` affine taking ``(row, col, 1)`` of that grid to ``(row, col)`` of
-    ``maps``. (Nearest, not bilinear: the maps are already 2x2 averages, and it is ~5x faster.)"""
+def _rotate(
+    maps: np.ndarray, yaw: float, size: int, margin: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """``maps`` ``(K, R, C)`` resampled (nearest cell, 0 outside) on a grid whose columns run
+    along ``yaw`` and rows along ``yaw + 90``: the part, ``margin`` cells wider all round, of
+    a ``size x size`` grid centred on the maps' centre that holds the turned maps; and the
+    ``(2, 3)`` affine taking ``(row, col, 1)`` of that grid to ``(row, col)`` of ``maps``.
+    (Nearest, not bilinear: the maps are already 2x2 averages, and it is ~5x faster.)"""
     c, s = np.cos(yaw), np.sin(yaw)
     M = np.array([[c, s], [-s, c]])  # (r, c') -> (i, j): i = c r + s c', j = -s r + c c'
     centre_in = (np.array(maps.shape[1:]) - 1) / 2
     offset = centre_in - M @ (np.full(2, (size - 1) / 2))
-    g = np.arange(size, dtype=np.float64)
-    i = np.rint(c * g[:, None] + s * g[None, :] + offset[0]).astype(np.int64)  # (size, size)
-    j = np.rint(-s * g[:, None] + c * g[None, :] + offset[1]).astype(np.int64)
+    # the maps' corners on the grid (M is a rotation: its inverse is its transpose)
+    corners = np.array(
+        [[i, j] for i in (-0.5, maps.shape[1] - 0.5) for j in (-0.5, maps.shape[2] - 0.5)]
+    )
+    on_grid = (corners - offset) @ M
+    lo = np.clip(np.floor(on_grid.min(axis=0)).astype(int) - margin, 0, size)
+    hi = np.clip(np.ceil(on_grid.max(axis=0)).astype(int) + 1 + margin, 0, size)
+    offset = offset + M @ lo
+    gr = np.arange(hi[0] - lo[0], dtype=np.float64)
+    gc = np.arange(hi[1] - lo[1], dtype=np.float64)
+    i = np.rint(c * gr[:, None] + s * gc[None, :] + offset[0]).astype(np.int64)
+    j = np.rint(-s * gr[:, None] + c * gc[None, :] + offset[1]).astype(np.int64)
     inside = (i >= 0) & (i < maps.shape[1]) & (j >= 0) & (j < maps.shape[2])
     flat = np.where(inside, i * maps.shape[2] + j, 0)
-    out = maps.reshape(len(maps), -1)[:, flat] * inside  # (K, size, size)
+    out = maps.reshape(len(maps), -1)[:, flat] * inside  # (K, rows, cols)
     return out, np.concatenate([M, offset[:, None]], axis=1)
 
 
 def _box_sums(
-    integral: np.ndarray, pad: int, size: int, rows: tuple[int, int], cols: tuple[int, int]
+    integral: np.ndarray,
+    pad: int,
+    shape: tuple[int, int],
+    rows: tuple[int, int],
+    cols: tuple[int, int],
 ) -> np.ndarray:
-    """``(size, size)``: for each grid cell ``(r, c)``, the sum of the map over rows
+    """``shape``: for each grid cell ``(r, c)``, the sum of the map over rows
     ``[r + rows[0], r + rows[1])`` and columns ``[c + cols[0], c + cols[1])``, from the
     ``integral`` image of the map padded by ``pad`` on every side."""
-    (r0, r1), (c0, c1) = rows, cols
-    A = integral[pad + r0 : pad + r0 + size, pad + c0 : pad + c0 + size]
-    B = integral[pad + r0 : pad + r0 + size, pad + c1 : pad + c1 + size]
-    C = integral[pad + r1 : pad + r1 + size, pad + c0 : pad + c0 + size]
-    D = integral[pad + r1 : pad + r1 + size, pad + c1 : pad + c1 + size]
-    return D - B - C + A
+    (r0, r1), (c0, c1), (R, C) = rows, cols, shape
+    A = integral[pad + r0 : pad + r0 + R, pad + c0 : pad + c0 + C]
+    B = integral[pad + r0 : pad + r0 + R, pad + c1 : pad + c1 + C]
+    C_ = integral[pad + r1 : pad + r1 + R, pad + c0 : pad + c0 + C]
+    D = integral[pad + r1 : pad + r1 + R, pad + c1 : pad + c1 + C]
+    return D - B - C_ + A
 
 
-def _integral(m: np.ndarray, pad: int) -> np.ndarray:
-    p = np.pad(m, pad)
-    # float32 sums of at most ~1e5 cell fractions: box sums good to ~1e-2 of a cell
-    out = np.zeros((p.shape[0] + 1, p.shape[1] + 1), dtype=np.float32)
-    out[1:, 1:] = p.cumsum(0).cumsum(1)
+def _integrals(maps: np.ndarray, pad: int) -> np.ndarray:
+    """``(K, R + 2 pad + 1, C + 2 pad + 1)`` the integral images of float32 ``maps``
+    ``(K, R, C)``, each padded by ``pad`` on every side. The maps hold multiples of 1/8 (2 x 2
+    means of 0, 1/2 and 1), whose float32 sums are exact to 2**21: any order of summation
+    gives the same integral, so PyTorch's cumulative sums (~3x NumPy's here) are used."""
+    import torch
+
+    out = np.zeros(
+        (maps.shape[0], maps.shape[1] + 2 * pad + 1, maps.shape[2] + 2 * pad + 1), dtype=np.float32
+    )
+    out[:, pad + 1 : pad + 1 + maps.shape[1], pad + 1 : pad + 1 + maps.shape[2]] = maps
+    t = torch.from_numpy(out)
+    torch.cumsum(t, 1, out=t)
+    torch.cumsum(t, 2, out=t)
     return out
 
 
@@ -343,16 +368,35 @@ def score_maps(
     over ``MIN_VALID`` of its core in view (and ``MIN_IN_VIEW`` of its core in view), each
     strip's edge over its cells in view, the strips with less than ``SIDE_IN_VIEW`` of
     their length in view left out (at least two must be left)."""
+    pad = _pad(fp, cell)
+    maps = [top, valid, edge] + ([] if view is None else [view])
+    It, Iv, Ie, *Ii = _integrals(np.stack(maps).astype(np.float32), pad)
+    return _scores(It, Iv, Ie, Ii[0] if Ii else None, pad, top.shape, fp, cell)
+
+
+def _pad(fp: Footprint, cell: float) -> int:
+    """The cells a map is padded by for ``score_maps``' box sums of footprint ``fp``."""
+    return round(fp.length / cell) // 2 + max(1, round(STRIP / cell)) + 1
+
+
+def _scores(
+    It: np.ndarray,
+    Iv: np.ndarray,
+    Ie: np.ndarray,
+    Ii: np.ndarray | None,
+    pad: int,
+    shape: tuple[int, int],
+    fp: Footprint,
+    cell: float,
+) -> np.ndarray:
+    """``score_maps`` from the integral images of its maps (``_integrals``, padded by at
+    least ``_pad(fp, cell)``: more adds only zeros)."""
     L, W = round(fp.length / cell), round(fp.width / cell)
     m, w = round(CORE_MARGIN / cell), max(1, round(STRIP / cell))
-    pad = L // 2 + w + 1
-    size = top.shape[0]
-    It, Iv, Ie = _integral(top, pad), _integral(valid, pad), _integral(edge, pad)
-    Ii = None if view is None else _integral(view, pad)
     lr, lc = -(W // 2), -(L // 2)  # the footprint spans rows [r + lr, r + lr + W), cols ...
     core = ((lr + m, lr + W - m), (lc + m, lc + L - m))
     core_area = (W - 2 * m) * (L - 2 * m)
-    t, v = _box_sums(It, pad, size, *core), _box_sums(Iv, pad, size, *core)
+    t, v = _box_sums(It, pad, shape, *core), _box_sums(Iv, pad, shape, *core)
     sides = [  # strips just outside each side
         ((lr - w, lr), (lc, lc + L)),
         ((lr + W, lr + W + w), (lc, lc + L)),
@@ -363,11 +407,11 @@ def score_maps(
     in_view_sides = 0
     for rows, cols in sides:
         area = (rows[1] - rows[0]) * (cols[1] - cols[0])
-        e = _box_sums(Ie, pad, size, rows, cols)
+        e = _box_sums(Ie, pad, shape, rows, cols)
         if Ii is None:
             edges.append(e / area)
             continue
-        seen = _box_sums(Ii, pad, size, rows, cols)
+        seen = _box_sums(Ii, pad, shape, rows, cols)
         ok = seen >= SIDE_IN_VIEW / cell * w
         in_view_sides = in_view_sides + ok
         # a side out of view is no evidence either way: 1, never among the two lowest
@@ -381,7 +425,7 @@ def score_maps(
         score = 0.5 * (lowest + second) - FILL_WEIGHT * (1.0 - t / v)
     if Ii is None:
         return np.where(v >= MIN_VALID * core_area, score, -np.inf)
-    in_view = _box_sums(Ii, pad, size, *core)
+    in_view = _box_sums(Ii, pad, shape, *core)
     ok = (v >= MIN_VALID * in_view) & (in_view >= MIN_IN_VIEW * core_area)
     return np.where(ok & (in_view_sides >= 2), score, -np.inf)
 
@@ -441,16 +485,21 @@ def coarse_candidates(
     maps = maps[:, r0 : rows.max() + grow + 1, c0 : cols.max() + grow + 1]
     size = int(np.ceil(np.hypot(*maps.shape[1:]))) + 2
 
+    pad = max(_pad(fp, cell) for fp in fps)
+
     def one_yaw(yaw: float) -> list[tuple | None]:
-        rot, A = _rotate(maps, yaw, size)
+        rot, A = _rotate(maps, yaw, size, pad)
+        integral = _integrals(rot, pad)  # every map's, once for all the footprints
         got: list[tuple | None] = []
         for k, fp in enumerate(fps):
             if yaw >= np.radians(fp.turns) - 1e-9:
                 got.append(None)
                 continue
             at = per * k + 1
-            view = None if views is None else rot[at + 2]
-            s = score_maps(rot[at], rot[0], rot[at + 1], fp, cell, view)
+            view = None if views is None else integral[at + 2]
+            s = _scores(
+                integral[at], integral[0], integral[at + 1], view, pad, rot.shape[1:], fp, cell
+            )
             nms = max(3, round(0.25 * fp.width / cell) | 1)
             peak = (s >= COARSE_MIN_SCORE) & (
                 s == ndimage.maximum_filter(s, size=nms, mode="constant", cval=-np.inf)

@@ -35,12 +35,17 @@ from bagreg.app.footprints import (
 )
 from bagreg.app.support import LEAN_BAND_DEG, top_band
 
-#: a refined candidate is re-scored on the cells within this of its own top plane (metres),
-#: or ``NOISE_BAND`` times the frame's depth noise where that is more, and kept when it scores
-#: at least ``MIN_OWN_SCORE``: chosen on the scene renderer's cartons (seeds 0-19, both
-#: sensors; measured with a variant that also turned each carton to its best-scoring yaw),
-#: where the right ones scored p5 0.20-0.31 (median 0.5) and 7 of the 12 wrong ones
-#: 0.11-0.19. (That yaw was not kept: coarser than the refinement's, 15-23 of the test
+#: a refined candidate is re-scored on the cells within this of its own top plane (metres), or
+#: ``NOISE_BAND`` times the cells' noise where that is more, and kept when it scores at least
+#: ``MIN_OWN_SCORE``. A cell's height is the mean of its points, so its noise is the frame's depth
+#: noise over the square root of the points a cell holds: measured on the tops of stereo carton
+#: scenes 3, 12, 19, 25 and 38 (1.1-2.9 m), 0.9-7.8 mm against 0.7-9.4 by that rule (the camera's
+#: noise: 1.7-14 mm). Scaled by the camera's noise instead, the band took in the 2 cm dip between
+#: touching cartons from 2.5 m up (stereo cartons, seeds 0-39, with the cells' noise: recall 0.872
+#: -> 0.910, confidently wrong poses 3 -> 0). The score was chosen on the scene renderer's cartons
+#: (seeds 0-19, both sensors; measured with a variant that also turned each carton to its
+#: best-scoring yaw), where the right ones scored p5 0.20-0.31 (median 0.5) and 7 of the 12 wrong
+#: ones 0.11-0.19. (That yaw was not kept: coarser than the refinement's, 15-23 of the test
 #: pallet's 260 cartons over 2 deg against 4.)
 OWN_BAND, NOISE_BAND, MIN_OWN_SCORE = 0.015, 2.5, 0.2
 #: a top region whose area is within this range of a footprint's is that footprint's carton
@@ -421,13 +426,15 @@ def outline_points(
     band: float,
     view: np.ndarray | None = None,
 ) -> np.ndarray:
-    """``(K, 2)`` support-frame points of the outline of ``cand``'s own top region: the
-    connected cells within ``band`` of its top plane and not in ``dips`` (``_own_top``)
-    under its core, holes filled; the points are the cell edges between the region and what
-    is not top (a dip, a drop, a dropout beside the carton), within ``OUTLINE_REACH`` of its
-    footprint. Where the region runs on past that (a neighbour at the same height with no
-    dip between them) that side has no points; nor where it meets the frame's border
-    (``view``: the cells in view; the region's edge there is the border's, not its own)."""
+    """``(K, 2)`` support-frame points of the outline of ``cand``'s own top region: the connected
+    cells within ``band`` of its top plane and not in ``dips`` (``_own_top``) under its core,
+    holes filled (and the cells without depth more than ``OUTLINE_MAX_INSET`` inside its
+    footprint taken as top: a dark label that runs on over a rounded edge opens its hole to what
+    lies beside the carton); the points are the cell edges between the region and what is not
+    top (a dip, a drop, a dropout beside the carton), within ``OUTLINE_REACH`` of its footprint.
+    Where the region runs on past that (a neighbour at the same height with no dip between them)
+    that side has no points; nor where it meets the frame's border (``view``: the cells in view;
+    the region's edge there is the border's, not its own)."""
     from scipy import ndimage
 
     w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH)
@@ -443,7 +450,14 @@ def outline_points(
     core = lab.ravel()[cand.contains(flat, fp, -CORE_MARGIN) & (lab.ravel() > 0)]
     if n == 0 or len(core) == 0:
         return none
-    region = ndimage.binary_fill_holes(lab == np.bincount(core).argmax())
+    # the top's holes (a dark label returns no depth) are top, also where they reach its
+    # rounded edge: no cell without depth deeper inside than an edge's inset is outline
+    hole = ~np.isfinite(hm.height[w.index]) & cand.contains(flat, fp, -OUTLINE_MAX_INSET).reshape(
+        win.shape
+    )
+    if seen is not None:  # (in view: beyond the frame's border nothing was seen)
+        hole &= seen
+    region = ndimage.binary_fill_holes((lab == np.bincount(core).argmax()) | hole)
     reach = cand.contains(flat, fp, OUTLINE_REACH).reshape(win.shape)
     pts = []
     for axis in (0, 1):  # neighbours along rows (y), then along columns (x)
@@ -767,7 +781,8 @@ def search(
     alive = np.ones(len(cands), dtype=bool)
     found: list[Candidate] = []
     regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
-    band = max(OWN_BAND, NOISE_BAND * noise)
+    per_cell = len(pts) / max(int(valid.sum()), 1)  # points a cell holds, on average
+    band = max(OWN_BAND, NOISE_BAND * noise / np.sqrt(max(per_cell, 1.0)))
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
     # the dips and the cells of the cartons found so far: a found carton's top is no other's
     # (its side is then an edge for its neighbour where the gap between them is blurred);
