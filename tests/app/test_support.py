@@ -131,3 +131,27 @@ def test_a_deck_out_of_sight_is_inferred_under_the_cartons_tops(rng):
     seen = choose_support(np.concatenate([tops, plane(1000, 0.7)]), [0.2], flat_tops=True)
     assert seen.inferred_from is None
     assert seen.offset == pytest.approx(0.7, abs=0.005)
+
+
+def test_nothing_is_inferred_under_the_floor(rng):
+    """A camera over a full layer of cartons that lean 3-5 degrees, the floor around the
+    pallet in view and the deck hidden: the tops' heights spread over a centimetre, so the
+    floor is the only flat plane in view; the support is inferred under the tops, not a
+    carton's height under the floor, where nothing can stand (structured-light carton
+    scenes 13004 and 14047 lost every carton so)."""
+    from bagreg.app.support import choose_support
+
+    tops = []
+    for cx in (-0.45, -0.15, 0.15, 0.45):
+        for cy in (-0.26, 0.0, 0.26):
+            xy = rng.uniform(-0.14, 0.14, (1500, 2))
+            a = rng.uniform(0, 2 * np.pi)
+            slope = np.tan(np.radians(rng.uniform(3.0, 5.0))) * np.array([np.cos(a), np.sin(a)])
+            z = 1.0 + xy @ slope + rng.normal(0.0, 0.001, len(xy))
+            tops.append(np.column_stack([xy + np.array([cx, cy]), z]))
+    floor = rng.uniform(-1.2, 1.2, (6000, 2))
+    floor = floor[(np.abs(floor[:, 0]) > 0.7) | (np.abs(floor[:, 1]) > 0.5)]
+    floor = np.column_stack([floor, 1.33 + rng.normal(0.0, 0.001, len(floor))])
+    sp = choose_support(np.concatenate([*tops, floor]), [0.2], flat_tops=True)
+    assert sp.inferred_from == pytest.approx(1.0, abs=0.01)
+    assert sp.offset == pytest.approx(1.2, abs=0.01)

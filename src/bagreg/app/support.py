@@ -328,10 +328,21 @@ def choose_support(
         # the highest flat plane as the packages' tops, each template's height under it; of
         # equal scores (one set of tops fits either height), the higher plane
         k = next(k for k, s in enumerate(scores) if s >= 0.0)
-        n, d = planes[k]
-        under = sorted((d + h, _support_score(sub, n, d + h, heights)) for h in heights)
-        v_offset, v_score = max(under, key=lambda o: o[1])  # max keeps the first of a tie
+
+        def inferred(k: int) -> tuple[float, float, list]:
+            n, d = planes[k]
+            under = sorted((d + h, _support_score(sub, n, d + h, heights)) for h in heights)
+            return (*max(under, key=lambda o: o[1]), under)  # max keeps the first of a tie
+
+        v_offset, v_score, under = inferred(k)
+        if v_offset > planes[-1][1] + PLANE_DISTANCE and k > 0:
+            # nothing stands under the farthest plane in view (the floor around a pallet):
+            # the tops are the nearest plane, flat or not (cartons that lean spread their
+            # layer's heights several times the floor's)
+            k = 0
+            v_offset, v_score, under = inferred(k)
         if v_score >= MIN_SUPPORT_SCORE and v_score > best:
+            n, d = planes[k]
             return SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
     if best <= 0.0:  # nothing at a template's height: the highest flat plane with points above
         above = [
