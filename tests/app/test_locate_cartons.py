@@ -155,3 +155,21 @@ def test_a_far_stereo_cameras_cartons_are_scored_on_their_cells_noise():
     truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
     for b in res.bags:  # and nothing where no carton is
         assert min(np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) for T in truths) < 0.02
+
+
+@pytest.mark.slow
+def test_of_two_sizes_the_better_scoring_takes_the_carton():
+    """Two carton sizes compete on a carton by their score on its top. Weighed by their
+    footprints' areas, a 0.30 x 0.20 footprint scoring 0.42 took a 0.25 x 0.18 carton that
+    scored 0.51 as itself, and its neighbour's place (stereo mixed scene 14009)."""
+    from bagreg.app.templates import parse_templates
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(14009, SceneConfig(kind="mixed", world="pallet"), sensor="stereo")
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    for i in (7, 8):
+        T = scene.T_base_world @ scene.bags[i].T_world_bag
+        near = [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.02]
+        assert [b.template for b in near] == [parse_templates(scene.bags[i].template)[0].name]

@@ -131,7 +131,7 @@ OUTLINE_COVER, OUTLINE_SIDES = 0.6, 3
 PASSES, NEIGHBOUR_GAP, NEIGHBOUR_FILL = 10, 0.005, 0.7
 #: of two templates on one carton whose heights differ by more than this (metres), the one
 #: whose layer's height is nearer the carton's fitted top wins (their footprints may be
-#: alike: 0.40 x 0.30 x 0.20 and 0.40 x 0.30 x 0.25), whatever else explains more of it
+#: alike: 0.40 x 0.30 x 0.20 and 0.40 x 0.30 x 0.25), whatever scores better
 HEIGHT_APART = 0.02
 
 
@@ -867,9 +867,6 @@ def search(
         starts = (Candidate(t, c.x, c.y, c.yaw + a, k * fp.height, k, 0.0) for a in (0, np.pi / 2))
         return [place(start, fp, True) for start in starts]
 
-    def explains(c: Candidate) -> float:  # the top area its score vouches for
-        return c.score * footprints[c.template].length * footprints[c.template].width
-
     def nearer_height(a: Candidate, b: Candidate) -> bool:  # a's height fits its top better
         ha = a.layer * footprints[a.template].height
         hb = b.layer * footprints[b.template].height
@@ -909,8 +906,12 @@ def search(
             if c is None or clashes(c):
                 continue
             # mixed pallets: the other templates' best candidates on the same carton compete
-            # with it, and the one that explains most of the top wins (a small carton's
-            # footprint in a corner of a larger carton's top scores as well as the larger's)
+            # with it, and the better-scoring on its own top wins. (The score times the
+            # footprint's area decided before session 14, for a small footprint in a corner
+            # of a larger carton: on the own-top score that footprint's inner sides are top,
+            # no edge. The area let a 0.30 x 0.20 footprint scoring 0.42 take a 0.25 x 0.18
+            # carton scoring 0.51 as itself: stereo mixed scene 14009, found after its run;
+            # the development scenes 0-39 and held-out 16000-16059 came out the same.)
             rivals = alive & (cands[:, 4] != c.template)
             rivals &= overlapping(
                 c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
@@ -944,7 +945,7 @@ def search(
                     ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
                     if r.score > c.score:
                         c = r
-                elif nearer_height(r, c) or (not nearer_height(c, r) and explains(r) > explains(c)):
+                elif nearer_height(r, c) or (not nearer_height(c, r) and r.score > c.score):
                     c = r
             # its candidates are spent either way; an ambiguous one is not reported (the
             # cartons beside it stay alive)
