@@ -155,3 +155,20 @@ def test_nothing_is_inferred_under_the_floor(rng):
     sp = choose_support(np.concatenate([*tops, floor]), [0.2], flat_tops=True)
     assert sp.inferred_from == pytest.approx(1.0, abs=0.01)
     assert sp.offset == pytest.approx(1.2, abs=0.01)
+
+
+def test_a_sack_on_the_floor_is_no_layer_of_cartons(rng):
+    """A sack lying on the floor, called with a carton template too: its crowns are the
+    nearest plane, but a carton's height under them lies under the floor, so the floor
+    stays the support (a support inferred there took the sack for a carton)."""
+    from bagreg.app.support import choose_support
+
+    xy = rng.uniform(-0.3, 0.3, (8000, 2))
+    crown = 1.0 + 0.04 * (xy[:, 0] / 0.3) ** 2 + 0.05 * (xy[:, 1] / 0.3) ** 2  # 13 cm high
+    sack = np.column_stack([xy, crown + rng.normal(0.0, 0.001, len(xy))])
+    floor = rng.uniform(-1.0, 1.0, (12000, 2))
+    floor = floor[(np.abs(floor) > 0.32).any(axis=1)]
+    floor = np.column_stack([floor, 1.13 + rng.normal(0.0, 0.001, len(floor))])
+    sp = choose_support(np.concatenate([sack, floor]), [0.2], flat_tops=True)
+    assert sp.inferred_from is None
+    assert sp.offset == pytest.approx(1.13, abs=0.01)

@@ -335,13 +335,17 @@ def choose_support(
             return (*max(under, key=lambda o: o[1]), under)  # max keeps the first of a tie
 
         v_offset, v_score, under = inferred(k)
-        if v_offset > planes[-1][1] + PLANE_DISTANCE and k > 0:
+        far = planes[-1][1] + PLANE_DISTANCE
+        if v_offset > far and k > 0:
             # nothing stands under the farthest plane in view (the floor around a pallet):
             # the tops are the nearest plane, flat or not (cartons that lean spread their
             # layer's heights several times the floor's)
             k = 0
             v_offset, v_score, under = inferred(k)
-        if v_score >= MIN_SUPPORT_SCORE and v_score > best:
+        # and never inferred under a plane in view (a sack's crowns, under a carton's
+        # height over the floor it lies on, are no tops)
+        under_one = v_offset > far and k < len(planes) - 1
+        if not under_one and v_score >= MIN_SUPPORT_SCORE and v_score > best:
             n, d = planes[k]
             return SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
     if best <= 0.0:  # nothing at a template's height: the highest flat plane with points above
