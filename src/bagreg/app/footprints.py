@@ -347,39 +347,12 @@ def _integrals(maps: np.ndarray, pad: int) -> np.ndarray:
     return out
 
 
-def score_maps(
-    top: np.ndarray,
-    valid: np.ndarray,
-    edge: np.ndarray,
-    fp: Footprint,
-    cell: float,
-    view: np.ndarray | None = None,
-) -> np.ndarray:
-    """``(R, C)`` the score ``edge - FILL_WEIGHT * deficit`` of the axis-aligned footprint
-    (length along columns) indexed by each cell ``(r, c)`` (``coarse_candidates`` says where
-    its centre lies), from float ``top`` and ``edge`` maps (fractions of a cell: ``edge`` is
-    1 on a valid cell not on top, 1/2 on an invalid one within sight of valid ones, 0 on top
-    or unseen). ``edge``: the mean of the two lowest of the four strips' just outside the
-    sides; ``deficit``: the fraction of the core's valid cells not on top. ``-inf`` where
-    too little of the core is valid.
-
-    ``view``: the fraction of each cell in the camera's view (``View.map``; ``edge`` must be
-    0 outside it). A footprint cut by the border is then scored on its part in view: valid
-    over ``MIN_VALID`` of its core in view (and ``MIN_IN_VIEW`` of its core in view), each
-    strip's edge over its cells in view, the strips with less than ``SIDE_IN_VIEW`` of
-    their length in view left out (at least two must be left)."""
-    pad = _pad(fp, cell)
-    maps = [top, valid, edge] + ([] if view is None else [view])
-    It, Iv, Ie, *Ii = _integrals(np.stack(maps).astype(np.float32), pad)
-    return _scores(It, Iv, Ie, Ii[0] if Ii else None, pad, top.shape, fp, cell)
-
-
 def _pad(fp: Footprint, cell: float) -> int:
     """The cells a map is padded by for ``score_maps``' box sums of footprint ``fp``."""
     return round(fp.length / cell) // 2 + max(1, round(STRIP / cell)) + 1
 
 
-def _scores(
+def score_maps(
     It: np.ndarray,
     Iv: np.ndarray,
     Ie: np.ndarray,
@@ -389,8 +362,20 @@ def _scores(
     fp: Footprint,
     cell: float,
 ) -> np.ndarray:
-    """``score_maps`` from the integral images of its maps (``_integrals``, padded by at
-    least ``_pad(fp, cell)``: more adds only zeros)."""
+    """``shape``: the score ``edge - FILL_WEIGHT * deficit`` of the axis-aligned footprint (length
+    along columns) indexed by each cell ``(r, c)`` (``coarse_candidates`` says where its centre
+    lies), from the integral images (``_integrals``, padded by at least ``_pad(fp, cell)``: more
+    adds only zeros) of float ``top``, ``valid`` and ``edge`` maps of that ``shape`` (fractions
+    of a cell: ``edge`` is 1 on a valid cell not on top, 1/2 on an invalid one within sight of
+    valid ones, 0 on top or unseen). ``edge``: the mean of the two lowest of the four strips'
+    just outside the sides; ``deficit``: the fraction of the core's valid cells not on top.
+    ``-inf`` where too little of the core is valid.
+
+    ``Ii``: the integral image of the fraction of each cell in the camera's view (``View.map``;
+    ``edge`` must be 0 outside it), or ``None``. A footprint cut by the border is then scored on
+    its part in view: valid over ``MIN_VALID`` of its core in view (and ``MIN_IN_VIEW`` of its
+    core in view), each strip's edge over its cells in view, the strips with less than
+    ``SIDE_IN_VIEW`` of their length in view left out (at least two must be left)."""
     L, W = round(fp.length / cell), round(fp.width / cell)
     m, w = round(CORE_MARGIN / cell), max(1, round(STRIP / cell))
     lr, lc = -(W // 2), -(L // 2)  # the footprint spans rows [r + lr, r + lr + W), cols ...
@@ -497,7 +482,7 @@ def coarse_candidates(
                 continue
             at = per * k + 1
             view = None if views is None else integral[at + 2]
-            s = _scores(
+            s = score_maps(
                 integral[at], integral[0], integral[at + 1], view, pad, rot.shape[1:], fp, cell
             )
             nms = max(3, round(0.25 * fp.width / cell) | 1)

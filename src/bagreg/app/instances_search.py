@@ -710,6 +710,11 @@ def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, n
     return out
 
 
+def _points_per_cell(points: np.ndarray, hm: HeightMap) -> float:
+    """How many of ``points`` a valid cell of ``hm`` (made of them) holds, on average."""
+    return len(points) / max(int(np.isfinite(hm.height).sum()), 1)
+
+
 def search(
     points_support: np.ndarray,
     footprints: list[Footprint],
@@ -736,7 +741,7 @@ def search(
     # a camera far up samples the support about as densely as the cells: one point a cell
     # or none, in a moire of empty cells that no footprint's core is valid over; there the
     # cells are widened to hold ``CELL_POINTS`` points on average
-    density = len(pts) / max(int(np.isfinite(hm.height).sum()), 1)
+    density = _points_per_cell(pts, hm)
     if density < MIN_CELL_POINTS:
         hm = height_map(pts, cell * np.sqrt(CELL_POINTS / density), tol)
     dips = dip_mask(hm)
@@ -781,8 +786,7 @@ def search(
     alive = np.ones(len(cands), dtype=bool)
     found: list[Candidate] = []
     regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
-    per_cell = len(pts) / max(int(valid.sum()), 1)  # points a cell holds, on average
-    band = max(OWN_BAND, NOISE_BAND * noise / np.sqrt(max(per_cell, 1.0)))
+    band = max(OWN_BAND, NOISE_BAND * noise / np.sqrt(max(_points_per_cell(pts, hm), 1.0)))
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
     # the dips and the cells of the cartons found so far: a found carton's top is no other's
     # (its side is then an edge for its neighbour where the gap between them is blurred);
