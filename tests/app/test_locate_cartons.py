@@ -173,3 +173,25 @@ def test_of_two_sizes_the_better_scoring_takes_the_carton():
         T = scene.T_base_world @ scene.bags[i].T_world_bag
         near = [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.02]
         assert [b.template for b in near] == [parse_templates(scene.bags[i].template)[0].name]
+
+
+@pytest.mark.slow
+def test_a_sacks_flat_top_is_no_support_for_the_cartons():
+    """A feed sack's top is flat, 7 cm over the deck, and nearer the camera: scoring a tenth
+    of the deck's as a support it was chosen, and none of the six cartons beside it was
+    found, nor the sack, which stands on the cartons' support (structured-light mixed scene
+    16015). The deck, the best-scoring plane, is tried
+    too, and the plane on which the search finds more cartons holds them."""
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(16015, SceneConfig(kind="mixed", world="pallet"))
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    sp = res.settings["support_plane"]
+    best = max(sp["candidates_offset_score"], key=lambda c: c[1])
+    assert sp["offset_camera"] == pytest.approx(best[0])
+    assert len(scene.bags) == 7
+    for b in scene.bags:
+        T = scene.T_base_world @ b.T_world_bag
+        assert any(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.01 for f in res.bags)

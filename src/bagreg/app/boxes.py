@@ -101,13 +101,22 @@ def find_cartons(
     fps = [footprint_of(s) for s in specs]
     if support is None:
         support = choose_support(points, [s.height for s in specs], flat_tops=True)
-    T_cs = support.T_camera_support()
-    T_sc = inverse(T_cs)
-    pts_s = points @ T_sc[:3, :3].T + T_sc[:3, 3]
     from bagreg.app.support import support_noise
 
-    view = None if frame is None else view_of(frame, T_cs)
-    res = search(pts_s, fps, noise=support_noise(points, support), view=view)
+    def search_on(support: SupportPlane) -> tuple:
+        T_cs = support.T_camera_support()
+        T_sc = inverse(T_cs)
+        pts_s = points @ T_sc[:3, :3].T + T_sc[:3, 3]
+        view = None if frame is None else view_of(frame, T_cs)
+        res = search(pts_s, fps, noise=support_noise(points, support), view=view)
+        return support, T_cs, pts_s, res
+
+    tried = [search_on(support)]
+    if support.rival is not None:
+        # two planes could hold the packages: the one on which the search finds more
+        # cartons does (of as many, the nearer plane, chosen first)
+        tried.append(search_on(support.rival))
+    support, T_cs, pts_s, res = max(tried, key=lambda t: len(t[3].found))
     found = []
     # each carton looks only at the points in its x range (the frame's points sorted by x
     # once: 13 cartons' footprint tests over all of a frame's points took ~100 ms)

@@ -135,6 +135,9 @@ class SupportPlane(NamedTuple):
         candidates: ``(offset, score)`` of each parallel plane that was considered.
         inferred_from: ``None`` for a plane in view; for one inferred under the packages'
             tops (``choose_support(flat_tops=True)``), the offset of the tops' plane.
+        rival: ``choose_support(flat_tops=True)``: the best-scoring plane where a nearer one
+            was chosen as nearly as good (a deck under the floor's score, or a sack's flat
+            top over the deck's); the cartons' search then decides between them.
     """
 
     normal: np.ndarray
@@ -142,6 +145,7 @@ class SupportPlane(NamedTuple):
     score: float
     candidates: list[tuple[float, float]]
     inferred_from: float | None = None
+    rival: SupportPlane | None = None
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` heights above the plane (positive on the camera's side)."""
@@ -358,5 +362,9 @@ def choose_support(
             j = int(np.argmin(spread))
     else:  # planes are nearest the camera first: the first that is nearly as good
         j = next(k for k, s in enumerate(scores) if s >= TIE_FRACTION * best)
+    rival = None
+    k = int(np.argmax(scores))
+    if flat_tops and best > 0.0 and abs(planes[k][1] - planes[j][1]) > PLANE_DISTANCE:
+        rival = SupportPlane(*planes[k], best, cands)
     n, d = planes[j]
-    return SupportPlane(n, d, max(scores[j], 0.0), cands)
+    return SupportPlane(n, d, max(scores[j], 0.0), cands, rival=rival)
