@@ -61,6 +61,28 @@ def test_a_deck_mostly_hidden_is_found_through_heavy_noise(rng):
     assert choose_support(pts, [0.15]).offset == pytest.approx(2.77, abs=0.01)
 
 
+def test_a_deck_hidden_by_sacks_is_a_lesser_peak_of_the_heights(rng):
+    """A stereo camera 2.9 m over the floor, four sacks 0.10 m high covering most of the
+    deck: the sacks' sides fill the height bins from their crowns down to the deck, so the
+    deck is no plane's peak, only a lesser peak of the 1 cm bins, and the crowns and the
+    floor hold no sack (stereo sack scenes 16014, 18001, 18044: every sack rejected as sunk
+    into the crowns' plane). That lesser peak is the support."""
+    from bagreg.app.support import choose_support, parallel_planes
+
+    def layer(n, z, sigma):
+        xy = rng.uniform(-1.0, 1.0, (n, 2))
+        return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
+
+    sides = np.column_stack([rng.uniform(-1, 1, (1000, 2)), rng.uniform(2.70, 2.79, 1000)])
+    pts = np.concatenate(
+        [layer(15000, 2.93, 0.01), layer(2500, 2.70, 0.012), sides, layer(150, 2.79, 0.009)]
+    )
+    assert min(abs(d - 2.79) for _, d in parallel_planes(pts)) > 0.02  # no plane there
+    sp = choose_support(pts, [0.10])
+    assert sp.offset == pytest.approx(2.79, abs=0.015)  # the sides pull the peak ~9 mm up
+    assert sp.score >= 0.02
+
+
 def test_no_plane_in_a_noisy_cloud(rng):
     """Widening the histogram's bins with the noise finds no plane in a cloud that has none."""
     from bagreg.app.support import parallel_planes

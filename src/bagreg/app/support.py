@@ -59,6 +59,9 @@ TIE_FRACTION = 0.1
 #: full layer sees only its tops; one far up sees the floor and the tops, the deck between
 #: touching cartons lost in its noise) and inferred a template's height under the tops
 MIN_SUPPORT_SCORE = 0.02
+#: where no plane holds sacks (``MIN_SUPPORT_SCORE``), the 1 cm height bins' lesser peaks
+#: holding this fraction of the points are tried as their support (``choose_support``)
+WEAK_PLANE_FRACTION = 0.003
 
 
 @dataclass(frozen=True)
@@ -230,9 +233,12 @@ def _stands_out(counts: np.ndarray, p: int, w: int) -> bool:
     return len(beside) == 0 or inner >= PLANE_CONTRAST * beside.mean()
 
 
-def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray, float]]:
+def parallel_planes(
+    points: np.ndarray, seed: int = 0, weak: bool = False
+) -> list[tuple[np.ndarray, float]]:
     """``(normal, offset)`` of each plane parallel to the dominant one holding at least
-    ``MIN_PLANE_FRACTION`` of ``points`` ``(N, 3)`` (camera frame), nearest the camera first."""
+    ``MIN_PLANE_FRACTION`` of ``points`` ``(N, 3)`` (camera frame), nearest the camera first.
+    ``weak``: the weak planes instead (``weak_planes``)."""
     stride = max(1, len(points) // PLANE_POINTS)
     sub = points[::stride]
     dom = segment_plane(sub, PLANE_DISTANCE, 300, seed, score_points=4000)
@@ -240,10 +246,10 @@ def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray,
     lo = np.floor(h.min() / PLANE_DISTANCE)
     counts = np.bincount(np.floor(h / PLANE_DISTANCE - lo).astype(np.int64))
 
-    def peaks_of(mass: np.ndarray) -> np.ndarray:
+    def peaks_of(mass: np.ndarray, fraction: float = MIN_PLANE_FRACTION) -> np.ndarray:
         padded = np.concatenate([[0], mass, [0]])
         return np.flatnonzero(
-            (mass >= padded[:-2]) & (mass > padded[2:]) & (mass >= MIN_PLANE_FRACTION * len(sub))
+            (mass >= padded[:-2]) & (mass > padded[2:]) & (mass >= fraction * len(sub))
         )
 
     def centre_of(p: int) -> float:
@@ -264,6 +270,13 @@ def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray,
         peaks = sorted(
             list(peaks) + [p for p in wide if np.abs(np.asarray(peaks) - p).min(initial=99) > w]
         )
+    if weak:  # the 1 cm bins' lesser peaks, apart from the planes', on the dominant normal
+        apart = [
+            p
+            for p in peaks_of(counts, WEAK_PLANE_FRACTION)
+            if np.abs(np.asarray(peaks) - p).min(initial=99) > max(w, 1)
+        ]
+        return [(dom.normal, float(dom.offset - _peak_centre(counts, p, lo))) for p in apart]
     planes = []
     for p in peaks:
         centre = centre_of(p)
@@ -273,6 +286,15 @@ def parallel_planes(points: np.ndarray, seed: int = 0) -> list[tuple[np.ndarray,
             n, d = dom.normal, float(dom.offset - centre)
         planes.append((n, float(d)))
     return sorted(planes, key=lambda nd: nd[1])
+
+
+def _peak_centre(counts: np.ndarray, p: int, lo: float) -> float:
+    """The height of histogram bin ``p``'s peak: the vertex of the parabola through it and
+    its neighbours (within the bin)."""
+    a, b, c = (float(counts[i]) if 0 <= i < len(counts) else 0.0 for i in (p - 1, p, p + 1))
+    den = a - 2 * b + c
+    shift = 0.0 if den >= 0 else float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+    return float((lo + p + 0.5 + shift) * PLANE_DISTANCE)
 
 
 def top_band(height: float, half_diagonal: float = 0.0) -> float:
@@ -352,6 +374,17 @@ def choose_support(
         if not under_one and v_score >= MIN_SUPPORT_SCORE and v_score > best:
             n, d = planes[k]
             return SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
+    if not flat_tops and best < MIN_SUPPORT_SCORE:
+        # a deck mostly hidden by sacks, seen through a stereo camera's noise from far up,
+        # is no peak of the planes' histograms (the sacks' sides fill the bins up to it),
+        # only a lesser peak of the 1 cm bins: where none of the planes holds the sacks,
+        # the best-scoring of those lesser peaks does, if it scores as a support
+        weak = parallel_planes(points, seed, weak=True)
+        wscores = [_support_score(sub, n, d, heights) for n, d in weak]
+        if wscores and max(wscores) >= MIN_SUPPORT_SCORE and max(wscores) > best:
+            k = int(np.argmax(wscores))
+            extra = [(d, s) for (_, d), s in zip(weak, wscores, strict=True)]
+            return SupportPlane(*weak[k], wscores[k], sorted(cands + extra))
     if best <= 0.0:  # nothing at a template's height: the highest flat plane with points above
         above = [
             float((sub @ n + d > 2 * PLANE_DISTANCE).mean()) if scores[k] >= 0 else 0.0
