@@ -59,9 +59,16 @@ TIE_FRACTION = 0.1
 #: full layer sees only its tops; one far up sees the floor and the tops, the deck between
 #: touching cartons lost in its noise) and inferred a template's height under the tops
 MIN_SUPPORT_SCORE = 0.02
-#: where no plane holds sacks (``MIN_SUPPORT_SCORE``), the 1 cm height bins' lesser peaks
-#: holding this fraction of the points are tried as their support (``choose_support``)
+#: where no plane holds sacks, the 1 cm height bins' lesser peaks holding this fraction of
+#: the points are tried as their support (``choose_support``) ...
 WEAK_PLANE_FRACTION = 0.003
+#: ... "no plane" being the best plane scoring under this: not even part of one sack's top
+#: on it. (Tried where the best scored under ``MIN_SUPPORT_SCORE``, a peak 2 cm under a deck
+#: scoring 0.009-0.019, the pallet's lower boards seen through the deck's gaps, scored
+#: better for sacks whose tops sag under the template's height, and took the deck's place in
+#: 10 of 280 structured-light sack scenes; where the deck was hidden, the planes scored
+#: 0.0005-0.0016.)
+WEAK_PLANES_BELOW = 0.005
 
 
 @dataclass(frozen=True)
@@ -374,10 +381,10 @@ def choose_support(
         if not under_one and v_score >= MIN_SUPPORT_SCORE and v_score > best:
             n, d = planes[k]
             return SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
-    if not flat_tops and best < MIN_SUPPORT_SCORE:
+    if not flat_tops and best < WEAK_PLANES_BELOW:
         # a deck mostly hidden by sacks, seen through a stereo camera's noise from far up,
         # is no peak of the planes' histograms (the sacks' sides fill the bins up to it),
-        # only a lesser peak of the 1 cm bins: where none of the planes holds the sacks,
+        # only a lesser peak of the 1 cm bins: where none of the planes holds any sack,
         # the best-scoring of those lesser peaks does, if it scores as a support
         weak = parallel_planes(points, seed, weak=True)
         wscores = [_support_score(sub, n, d, heights) for n, d in weak]
