@@ -111,11 +111,9 @@ def find_cartons(
         res = search(pts_s, fps, noise=support_noise(points, support), view=view)
         return support, T_cs, pts_s, res
 
-    tried = [search_on(support)]
-    if support.rival is not None:
-        # two planes could hold the packages: the one on which the search finds more
-        # cartons does (of as many, the nearer plane, chosen first)
-        tried.append(search_on(support.rival))
+    # where farther planes could hold the packages as well, the one on which the search
+    # finds the most cartons does (of as many, the nearest)
+    tried = [search_on(sp) for sp in (support, *support.rivals)]
     support, T_cs, pts_s, res = max(tried, key=lambda t: len(t[3].found))
     found = []
     # each carton looks only at the points in its x range (the frame's points sorted by x

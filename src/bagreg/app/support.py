@@ -145,9 +145,10 @@ class SupportPlane(NamedTuple):
         candidates: ``(offset, score)`` of each parallel plane that was considered.
         inferred_from: ``None`` for a plane in view; for one inferred under the packages'
             tops (``choose_support(flat_tops=True)``), the offset of the tops' plane.
-        rival: ``choose_support(flat_tops=True)``: the best-scoring plane where a nearer one
-            was chosen as nearly as good (a deck under the floor's score, or a sack's flat
-            top over the deck's); the cartons' search then decides between them.
+        rivals: ``choose_support(flat_tops=True)``, where the chosen plane is not the
+            best-scoring: the farther planes that score nearly as well (``TIE_FRACTION``),
+            nearest first (a deck under the floor's score; the deck and the floor under a
+            sack's flat top); the cartons' search decides among them.
     """
 
     normal: np.ndarray
@@ -155,7 +156,7 @@ class SupportPlane(NamedTuple):
     score: float
     candidates: list[tuple[float, float]]
     inferred_from: float | None = None
-    rival: SupportPlane | None = None
+    rivals: tuple[SupportPlane, ...] = ()
 
     def signed_distance(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` heights above the plane (positive on the camera's side)."""
@@ -402,9 +403,14 @@ def choose_support(
             j = int(np.argmin(spread))
     else:  # planes are nearest the camera first: the first that is nearly as good
         j = next(k for k, s in enumerate(scores) if s >= TIE_FRACTION * best)
-    rival = None
-    k = int(np.argmax(scores))
-    if flat_tops and best > 0.0 and abs(planes[k][1] - planes[j][1]) > PLANE_DISTANCE:
-        rival = SupportPlane(*planes[k], best, cands)
+    rivals: list[SupportPlane] = []
+    if flat_tops and 0.0 < scores[j] < best:  # the chosen plane is not the best-scoring
+        for k in range(j + 1, len(planes)):
+            apart = all(
+                abs(planes[k][1] - o) > PLANE_DISTANCE
+                for o in [planes[j][1]] + [r.offset for r in rivals]
+            )
+            if scores[k] >= TIE_FRACTION * best and apart:
+                rivals.append(SupportPlane(*planes[k], scores[k], cands))
     n, d = planes[j]
-    return SupportPlane(n, d, max(scores[j], 0.0), cands, rival=rival)
+    return SupportPlane(n, d, max(scores[j], 0.0), cands, rivals=tuple(rivals))
