@@ -180,8 +180,8 @@ def test_a_sacks_flat_top_is_no_support_for_the_cartons():
     """A feed sack's top is flat, 7 cm over the deck, and nearer the camera: scoring a tenth
     of the deck's as a support it was chosen, and none of the six cartons beside it was
     found, nor the sack, which stands on the cartons' support (structured-light mixed scene
-    16015). The deck, the best-scoring plane, is tried
-    too, and the plane on which the search finds more cartons holds them."""
+    16015). The deck, the best-scoring plane, is tried too, and the plane on which the
+    search finds more cartons holds them."""
     from bagreg.data.scenes import SceneConfig, render_scene
 
     scene = render_scene(16015, SceneConfig(kind="mixed", world="pallet"))

@@ -6,6 +6,18 @@ from bagreg.errors import ConfigError
 from bagreg.geometry import make_transform
 
 
+def _layer(rng, n, z, sigma, half=1.0):
+    """``n`` points of a horizontal layer ``z`` away from a camera looking down, ``sigma``
+    depth noise, over a square of side ``2 * half``."""
+    xy = rng.uniform(-half, half, (n, 2))
+    return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
+
+
+def _band(rng, n, z0, z1, half=1.0):
+    """``n`` points spread evenly between depths ``z0`` and ``z1`` (packages' sides)."""
+    return np.column_stack([rng.uniform(-half, half, (n, 2)), rng.uniform(z0, z1, n)])
+
+
 def test_parse_roi_four_or_six_bounds():
     assert parse_roi("0,1,-0.5,0.5") == Roi(0.0, 1.0, -0.5, 0.5)
     r = parse_roi("0,1,-0.5,0.5,0.1,2")
@@ -49,13 +61,15 @@ def test_a_deck_mostly_hidden_is_found_through_heavy_noise(rng):
     deck is still a plane in view, the support under the cartons, not the floor."""
     from bagreg.app.support import choose_support, parallel_planes
 
-    def plane(n, z, sigma=0.012):
-        xy = rng.uniform(-1.0, 1.0, (n, 2))
-        return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
-
     # camera frame looking down (z away from the camera): floor 2.9 m, deck 2.77 m away,
     # tops of 0.15 m cartons on the deck
-    pts = np.concatenate([plane(17000, 2.9), plane(300, 2.77), plane(2500, 2.62)])
+    pts = np.concatenate(
+        [
+            _layer(rng, 17000, 2.9, 0.012),
+            _layer(rng, 300, 2.77, 0.012),
+            _layer(rng, 2500, 2.62, 0.012),
+        ]
+    )
     offsets = [d for _, d in parallel_planes(pts)]
     assert min(abs(d - 2.77) for d in offsets) < 0.01
     assert choose_support(pts, [0.15]).offset == pytest.approx(2.77, abs=0.01)
@@ -69,14 +83,9 @@ def test_a_deck_hidden_by_sacks_is_a_lesser_peak_of_the_heights(rng):
     into the crowns' plane). That lesser peak is the support."""
     from bagreg.app.support import choose_support, parallel_planes
 
-    def layer(n, z, sigma):
-        xy = rng.uniform(-1.0, 1.0, (n, 2))
-        return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
-
-    sides = np.column_stack([rng.uniform(-1, 1, (1000, 2)), rng.uniform(2.70, 2.79, 1000)])
-    pts = np.concatenate(
-        [layer(15000, 2.93, 0.01), layer(2500, 2.70, 0.012), sides, layer(150, 2.79, 0.009)]
-    )
+    sides = _band(rng, 1000, 2.70, 2.79)
+    floor, crowns = _layer(rng, 15000, 2.93, 0.01), _layer(rng, 2500, 2.70, 0.012)
+    pts = np.concatenate([floor, crowns, sides, _layer(rng, 150, 2.79, 0.009)])
     assert min(abs(d - 2.79) for _, d in parallel_planes(pts)) > 0.02  # no plane there
     sp = choose_support(pts, [0.10])
     assert sp.offset == pytest.approx(2.79, abs=0.015)  # the sides pull the peak ~9 mm up
@@ -117,11 +126,10 @@ def test_a_deck_seen_from_close_between_cartons_is_the_support(rng):
     from bagreg.app.support import choose_support
 
     def plane(n, z, sigma):
-        xy = rng.uniform(-0.6, 0.6, (n, 2))
-        return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
+        return _layer(rng, n, z, sigma, half=0.6)
 
     # camera frame looking down (z away from the camera): tops 0.8 m, deck 1.0 m, floor 1.12 m
-    sides = np.column_stack([rng.uniform(-0.6, 0.6, (450, 2)), rng.uniform(0.97, 1.03, 450)])
+    sides = _band(rng, 450, 0.97, 1.03, half=0.6)
     pts = np.concatenate(
         [plane(15000, 0.8, 0.0012), plane(300, 1.0, 0.0012), sides, plane(250, 1.12, 0.0014)]
     )
@@ -135,8 +143,7 @@ def test_a_deck_out_of_sight_is_inferred_under_the_cartons_tops(rng):
     from bagreg.app.support import choose_support, support_noise
 
     def plane(n, z, sigma=0.001):
-        xy = rng.uniform(-0.4, 0.4, (n, 2))
-        return np.column_stack([xy, z + rng.normal(0.0, sigma, n)])
+        return _layer(rng, n, z, sigma, half=0.4)
 
     tops = plane(20000, 0.5)
     sp = choose_support(tops, [0.2], flat_tops=True)

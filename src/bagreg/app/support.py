@@ -246,7 +246,8 @@ def parallel_planes(
 ) -> list[tuple[np.ndarray, float]]:
     """``(normal, offset)`` of each plane parallel to the dominant one holding at least
     ``MIN_PLANE_FRACTION`` of ``points`` ``(N, 3)`` (camera frame), nearest the camera first.
-    ``weak``: the weak planes instead (``weak_planes``)."""
+    ``weak``: instead, the 1 cm bins' lesser peaks (``WEAK_PLANE_FRACTION``) apart from those
+    planes, on the dominant plane's normal (``choose_support``'s last resort for sacks)."""
     stride = max(1, len(points) // PLANE_POINTS)
     sub = points[::stride]
     dom = segment_plane(sub, PLANE_DISTANCE, 300, seed, score_points=4000)
