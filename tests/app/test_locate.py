@@ -440,10 +440,14 @@ def test_sacks_pressed_together_without_a_seam_are_split_when_one_fit_fails(monk
     """Pallet scene 37 of the sack generator: two pellet sacks side by side whose seam does
     not show (one of them 57% in view), one instance of 1.5 sacks' footprint. Fitted as one
     sack it is rejected; split all the same (the second chance in ``locate._fit_bags``), the
-    sack wholly in view is found, in its place."""
+    sack wholly in view is found, in its place. (Their crowns do tell them apart at the first
+    split; here they are taken not to, as where a far camera's noise hides them.)"""
+    import bagreg.app.instances as instances
     import bagreg.app.locate as loc
     from bagreg.app.demo import measure
     from bagreg.data.scenes import SceneConfig
+
+    monkeypatch.setattr(instances, "crown_labels", lambda *args: None)
 
     scene = render_scene(37, SceneConfig(kind="sacks", world="pallet"))
     template = scene.bags[0].template
@@ -452,3 +456,47 @@ def test_sacks_pressed_together_without_a_seam_are_split_when_one_fit_fails(monk
     assert errs[0].position_mm < 10 and errs[0].rotation_deg < 3
     monkeypatch.setattr(loc, "_area_ratio", lambda ctx, i: 0.0)  # no second chance
     assert not locate(_cloud(scene), template, scene.T_base_camera).bags
+
+
+def _domes(sacks, turn_deg, length=0.55, width=0.35, height=0.09, seed=0):
+    """Filled sacks seen from above: each ``(x, y, yaw_deg)`` a dome ``height`` high on a
+    ``length x width`` footprint, whose seams with its neighbours sag to a third of that, the
+    whole layout turned by ``turn_deg``, with 4 mm of depth noise; and each point's sack."""
+    g = np.random.default_rng(seed)
+
+    def rotation(deg):
+        c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+        return np.array([[c, -s], [s, c]])
+
+    pts, owner = [], []
+    for k, (cx, cy, yaw) in enumerate(sacks):
+        u = g.uniform(-length / 2, length / 2, 4000)
+        v = g.uniform(-width / 2, width / 2, 4000)
+        dome = np.sqrt(1 - (2 * u / length) ** 2) * np.sqrt(1 - (2 * v / width) ** 2)
+        z = height * (0.33 + 0.67 * dome) + g.normal(0, 0.004, len(u))
+        xy = np.c_[u, v] @ rotation(yaw).T + [cx, cy]
+        pts.append(np.c_[xy @ rotation(turn_deg).T, z])
+        owner.append(np.full(len(u), k))
+    return np.vstack(pts), np.concatenate(owner)
+
+
+def test_touching_sacks_in_two_rows_are_split_along_their_seams():
+    """Five sacks in two rows, two lengthwise and three crosswise, the layout turned 30
+    degrees (stereo sack scene 19030's): each part holds one sack. k-means on the footprint
+    cut across the crosswise ones."""
+    from bagreg.app.locate import footprint_area, split_touching
+
+    up = np.array([0.0, 0.0, 1.0])
+    sacks = [(0.0, 0.0, 0), (0.57, 0.0, 0), (-0.09, 0.47, 90), (0.3, 0.47, 90), (0.69, 0.47, 90)]
+    points, owner = _domes(sacks, 30.0)
+    one = _domes([(0.0, 0.0, 0)], 30.0)[0]
+    area = footprint_area(one[:, :2])
+    for seed in range(3):  # k-means' seed: it merged all five or cut two sacks in each
+        masks = split_touching(points, up, 0.0, area, 0.09, 1.5, seed)
+        assert len(masks) == 5
+        for m in masks:  # each part is one sack's (but for cells astride a seam) ...
+            assert np.bincount(owner[m], minlength=5).max() >= 0.95 * m.sum()
+        # ... and each sack has a part
+        owners = sorted(np.bincount(owner[m], minlength=5).argmax() for m in masks)
+        assert owners == list(range(5))
+    assert len(split_touching(one, up, 0.0, area, 0.09, 1.5, 0)) == 1  # one sack stays whole

@@ -73,9 +73,10 @@ def split_touching(
       plane (a bag on top of others whose tops show), the points within 0.75 template
       heights of its top are one part and the rest, split into connected pieces, others.
     - Side by side: a part whose footprint on the plane is ``ratio`` times the template's or
-      more is split into round(footprint / template) parts by k-means on the plane (touching
-      sacks split along their seam; ``seam=False``: whether or not a seam shows, for an
-      instance whose fit as one bag was rejected).
+      more is split into one part per crown that its height map shows, along the valleys
+      between them; where fewer than two show, into round(footprint / template) parts by
+      k-means on the plane, kept where a seam shows between them (``seam=False``: whether or
+      not one does, for an instance whose fit as one bag was rejected). ``_split_footprint``.
     One mask (all points) when neither applies.
     """
     from bagreg.preprocess.cluster import euclidean_cluster_labels
@@ -113,11 +114,13 @@ def split_touching(
             continue
         k = int(min(8, max(2, round(r))))
         idx = np.flatnonzero(layer)
-        labels = _split_footprint(xy[idx], h[idx], k, template_height, seed + j, seam)
+        labels = _split_footprint(
+            xy[idx], h[idx], k, template_area, template_height, seed + j, seam
+        )
         if labels is None:  # no seam between the parts: one big object, not touching bags
             out.append(layer)
             continue
-        for c in range(k):
+        for c in range(int(labels.max()) + 1):
             m = np.zeros(len(points), dtype=bool)
             m[idx[labels == c]] = True
             out.append(m)
@@ -128,16 +131,21 @@ def _split_footprint(
     xy: np.ndarray,
     h: np.ndarray,
     k: int,
+    template_area: float,
     template_height: float,
     seed: int,
     seam: bool = True,
     cell: float = 0.02,
 ) -> np.ndarray | None:
-    """Labels ``(N,)`` of ``k`` parts of a footprint, or ``None`` when the split is not
-    supported by the surface: touching filled sacks meet in a valley (their seams sag), so
-    the points along the boundary between two parts must lie clearly lower than the parts'
-    crowns (``seam=False``: not required). k-means runs on the occupied cells, so dense
-    sides do not pull the boundary."""
+    """Labels ``(N,)`` of the parts of a footprint, or ``None`` when the split is not
+    supported by the surface. The parts are the bags' crowns' where two or more show
+    (``crown_labels``). Else ``k`` parts by k-means on the occupied cells (so dense sides do
+    not pull the boundary), kept only where they meet in a valley, as touching filled sacks
+    do (their seams sag): the points along the boundary between two parts must lie clearly
+    lower than the parts' crowns (``seam=False``: not required)."""
+    crowns = crown_labels(xy, h, template_area, template_height, cell)
+    if crowns is not None:
+        return crowns
     cells = np.floor(xy / cell).astype(np.int64)
     _, first, inverse_ = np.unique(cell_keys(cells), return_index=True, return_inverse=True)
     centres = (cells[first] + 0.5) * cell
@@ -156,6 +164,128 @@ def _split_footprint(
     if np.median(h[boundary]) > min(crowns) - 0.25 * template_height:
         return None
     return labels
+
+
+#: crowns are searched at these fractions of the instance's 95th-percentile height, each a
+#: component of the cells at least that high of at least ``CROWN_AREA`` template footprints
+CROWN_LEVELS, CROWN_AREA = (0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5), 0.1
+#: ... whose highest cell is at least this fraction of that height: a bag's crown, not the
+#: top of stretch wrap around the pallet (0.7 of the sacks' in stereo sack scene 21051)
+CROWN_TOP = 0.8
+#: two crowns are one bag's unless the cells where their regions meet lie at least this many
+#: template heights under the lower crown (its 90th-percentile height): a seam
+SEAM_DEPTH = 0.25
+
+
+def crown_labels(
+    xy: np.ndarray, h: np.ndarray, template_area: float, template_height: float, cell: float
+) -> np.ndarray | None:
+    """Labels ``(N,)`` of the bags of a footprint by their crowns, or ``None`` when fewer than
+    two show. Filled sacks side by side are each a dome: at some height the cells above it
+    fall apart into one component per sack. The markers are the components at the level of
+    ``CROWN_LEVELS`` that gives the most of a bag's size whose top is a bag's crown
+    (``CROWN_AREA``, ``CROWN_TOP``); of equal counts, the highest level's (lower down, two
+    sacks' crowns may have merged while some lesser bump makes up the count: stereo sack
+    scene 23). Every other cell goes to the marker it is reached from first as the regions
+    grow downhill (a watershed of the height map), so the parts meet along the valleys; two
+    regions that meet higher than a seam (``SEAM_DEPTH``) are merged. Unlike k-means on the
+    footprint, this follows the seams whatever the bags' layout (k-means' five parts of five
+    sacks in two rows, one lengthwise and one crosswise, cut across them: stereo sack scene
+    19030)."""
+    from scipy import ndimage
+
+    cells = np.floor(xy / cell).astype(np.int64)
+    cells -= cells.min(axis=0)
+    shape = tuple(int(v) for v in cells.max(axis=0) + 1)
+    total = np.zeros(shape)
+    count = np.zeros(shape)
+    np.add.at(total, (cells[:, 0], cells[:, 1]), h)
+    np.add.at(count, (cells[:, 0], cells[:, 1]), 1.0)
+    occupied = count > 0
+    # a cell's mean height, smoothed over its occupied neighbours (a far stereo camera's noise)
+    weight = ndimage.gaussian_filter(occupied.astype(float), 1.0)
+    height = ndimage.gaussian_filter(np.where(occupied, total / np.maximum(count, 1), 0.0), 1.0)
+    height = np.where(occupied, height / np.maximum(weight, 1e-9), -np.inf)
+    top = float(np.percentile(height[occupied], 95))
+    min_cells = CROWN_AREA * template_area / cell**2
+    best, best_n = None, 1
+    for f in CROWN_LEVELS:
+        lab, n = ndimage.label(height >= f * top)
+        sizes = np.bincount(lab.ravel(), minlength=n + 1)[1:]
+        peaks = ndimage.maximum(height, lab, np.arange(1, n + 1)) if n else np.zeros(0)
+        keep = np.flatnonzero((sizes >= min_cells) & (np.asarray(peaks) >= CROWN_TOP * top)) + 1
+        if len(keep) > best_n:
+            best_n = len(keep)
+            best = np.where(np.isin(lab, keep), lab, 0)
+    if best is None:
+        return None
+    regions = _merge_without_seam(
+        _grow(best, height, occupied), height, occupied, SEAM_DEPTH * template_height
+    )
+    # a cell the regions could not reach (not 4-connected to any) goes to the nearest one
+    near = ndimage.distance_transform_edt(regions == 0, return_distances=False, return_indices=True)
+    regions = regions[near[0], near[1]]
+    ids, labels = np.unique(regions[cells[:, 0], cells[:, 1]], return_inverse=True)
+    if len(ids) < 2:
+        return None
+    return labels.ravel()
+
+
+def _grow(markers: np.ndarray, height: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+    """``markers`` (0: none) grown over the occupied cells, highest first: each cell goes to
+    the labelled 4-neighbour it is first reached from (a priority flood)."""
+    import heapq
+
+    out = markers.copy()
+    rows, cols = out.shape
+    heap: list[tuple[float, int, int, int]] = []
+
+    def push_neighbours(i: int, j: int) -> None:
+        for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1)):
+            if 0 <= a < rows and 0 <= b < cols and occupied[a, b] and out[a, b] == 0:
+                heapq.heappush(heap, (-float(height[a, b]), a, b, int(out[i, j])))
+
+    for i, j in zip(*np.nonzero(out), strict=True):
+        push_neighbours(int(i), int(j))
+    while heap:
+        _, i, j, r = heapq.heappop(heap)
+        if out[i, j]:
+            continue
+        out[i, j] = r
+        push_neighbours(i, j)
+    return out
+
+
+def _merge_without_seam(
+    regions: np.ndarray, height: np.ndarray, occupied: np.ndarray, depth: float
+) -> np.ndarray:
+    """``regions`` with every two that meet less than ``depth`` under the lower one's crown
+    (its 90th-percentile height) made one; two regions meet at the median, over their
+    touching cell pairs, of the pair's lower height."""
+    ids = [int(r) for r in np.unique(regions[occupied]) if r]
+    crown = {r: float(np.percentile(height[regions == r], 90)) for r in ids}
+    meet: dict[tuple[int, int], list[float]] = {}
+    for a, b, ha, hb in (
+        (regions[:-1], regions[1:], height[:-1], height[1:]),
+        (regions[:, :-1], regions[:, 1:], height[:, :-1], height[:, 1:]),
+    ):
+        touch = (a != b) & (a > 0) & (b > 0)
+        for ra, rb, z in zip(a[touch], b[touch], np.minimum(ha, hb)[touch], strict=True):
+            meet.setdefault((int(min(ra, rb)), int(max(ra, rb))), []).append(float(z))
+    parent = {r: r for r in ids}
+
+    def root(r: int) -> int:
+        while parent[r] != r:
+            r = parent[r]
+        return r
+
+    for (ra, rb), zs in meet.items():
+        if np.median(zs) > min(crown[ra], crown[rb]) - depth:
+            parent[root(rb)] = root(ra)
+    out = regions.copy()
+    for r in ids:
+        out[regions == r] = root(r)
+    return out
 
 
 def full_resolution(raw: np.ndarray, seg: SceneSegmentation, voxel: float) -> list[np.ndarray]:
