@@ -220,7 +220,7 @@ def crown_labels(
     if best is None:
         return None
     regions = _merge_without_seam(
-        _grow(best, height, occupied), height, occupied, SEAM_DEPTH * template_height
+        _grow(best, height, occupied), height, SEAM_DEPTH * template_height
     )
     # a cell the regions could not reach (not 4-connected to any) goes to the nearest one
     near = ndimage.distance_transform_edt(regions == 0, return_distances=False, return_indices=True)
@@ -256,13 +256,11 @@ def _grow(markers: np.ndarray, height: np.ndarray, occupied: np.ndarray) -> np.n
     return out
 
 
-def _merge_without_seam(
-    regions: np.ndarray, height: np.ndarray, occupied: np.ndarray, depth: float
-) -> np.ndarray:
-    """``regions`` with every two that meet less than ``depth`` under the lower one's crown
-    (its 90th-percentile height) made one; two regions meet at the median, over their
-    touching cell pairs, of the pair's lower height."""
-    ids = [int(r) for r in np.unique(regions[occupied]) if r]
+def _merge_without_seam(regions: np.ndarray, height: np.ndarray, depth: float) -> np.ndarray:
+    """``regions`` (0: no region) with every two that meet less than ``depth`` under the
+    lower one's crown (its 90th-percentile height) made one; two regions meet at the median,
+    over their touching cell pairs, of the pair's lower height."""
+    ids = [int(r) for r in np.unique(regions[regions > 0])]
     crown = {r: float(np.percentile(height[regions == r], 90)) for r in ids}
     meet: dict[tuple[int, int], list[float]] = {}
     for a, b, ha, hb in (
