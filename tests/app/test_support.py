@@ -201,3 +201,32 @@ def test_a_sack_on_the_floor_is_no_layer_of_cartons(rng):
     sp = choose_support(np.concatenate([sack, floor]), [0.2], flat_tops=True)
     assert sp.inferred_from is None
     assert sp.offset == pytest.approx(1.13, abs=0.01)
+
+
+def test_a_deck_that_does_not_pass_as_flat_is_still_searched(rng):
+    """A camera 1 m over 0.2 m cartons: the deck's band also holds the cross boards under
+    its gaps (22 mm lower) and the lowest centimetres of the cartons' sides, which widen its
+    fitted spread past the flattest plane's (the cartons' tops): it fails the flatness test,
+    and the floor at the frame's edge, on which the pallet's sides stand at a carton's
+    height, is the chosen plane. The deck holds
+    the cartons' tops where the floor holds none of them, so it is a rival the carton
+    search is run on (``boxes.find_cartons`` keeps the one on which it finds the most)."""
+    from bagreg.app.support import choose_support, plane_spread
+
+    def plane(n, z, sigma):
+        return _layer(rng, n, z, sigma, half=0.6)
+
+    # camera frame looking down (z away from the camera): tops 0.8 m, deck 1.0 m, floor 1.12 m
+    deck = np.concatenate(
+        [plane(300, 1.0, 0.0012), plane(300, 1.022, 0.0012), _band(rng, 500, 0.98, 0.996, 0.6)]
+    )
+    tops, floor = plane(15000, 0.8, 0.0012), plane(2000, 1.12, 0.0014)
+    blocks = _band(rng, 700, 0.90, 0.94, 0.6)  # the pallet's sides: 3.7% stand on the floor
+    pts = np.concatenate([tops, deck, floor, blocks])
+    up = np.array([0.0, 0.0, 1.0])
+    assert plane_spread(pts, up, -1.0) > 1.5 * plane_spread(pts, up, -0.8) + 0.002  # not flat
+    sp = choose_support(pts, [0.2], flat_tops=True)
+    assert sp.offset == pytest.approx(1.12, abs=0.005)
+    assert [round(r.offset, 2) for r in sp.rivals] == [0.99]  # the deck, 5 mm up by its sides
+    # sacks are not searched on rivals: their support stays a flat plane's
+    assert not choose_support(pts, [0.2]).rivals

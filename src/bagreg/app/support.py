@@ -354,6 +354,7 @@ def choose_support(
     # histogram too, but a bumpy one (its spread several times the floor's or deck's)
     spread = [plane_spread(sub, n, d) for n, d in planes]
     flattest = min(spread)
+    raw = list(scores)
     for k, sp in enumerate(spread):
         if sp > FLAT_RATIO * flattest + FLAT_SLACK:
             scores[k] = -1.0
@@ -413,5 +414,19 @@ def choose_support(
             )
             if scores[k] >= TIE_FRACTION * best and apart:
                 rivals.append(SupportPlane(*planes[k], scores[k], cands))
+    if flat_tops:
+        # the plane that holds the most tops, where it did not pass as flat and holds more
+        # than the chosen one, is searched as well: a deck's band also holds the lowest
+        # centimetres of the cartons' sides and the cross boards under its gaps, which can
+        # widen its spread past the flattest plane's (a carton top's, a camera 1 m over it:
+        # realistic carton scene 22006, mixed 22024); the search on it tells
+        # (``boxes.find_cartons``)
+        k = int(np.argmax(raw))
+        apart = all(
+            abs(planes[k][1] - o) > PLANE_DISTANCE
+            for o in [planes[j][1]] + [r.offset for r in rivals]
+        )
+        if scores[k] < 0.0 and raw[k] > max(scores[j], 0.0) and apart:
+            rivals.append(SupportPlane(*planes[k], raw[k], cands))
     n, d = planes[j]
     return SupportPlane(n, d, max(scores[j], 0.0), cands, rivals=tuple(rivals))
