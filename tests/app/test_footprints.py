@@ -203,6 +203,37 @@ def test_a_carton_resting_on_an_edge_is_found(rng, pitch, roll):
     assert np.hypot(found[0].x - top_centre[0], found[0].y - top_centre[1]) < 0.005
 
 
+def test_a_leaning_carton_is_told_from_a_taller_one_by_its_resting_height(rng):
+    """Two templates of one footprint, 0.20 and 0.25 m high: a 0.20 m carton leaning 5.7
+    degrees on its lowest edge raises its top's centre 3.3 cm, nearer the taller one's flat
+    height than its own; at the height each would have leaning as fitted
+    (``Candidate.resting_top``) it is the lower one."""
+    from bagreg.app.instances_search import search
+    from bagreg.geometry import euler_to_matrix
+
+    L, W, H = 0.6, 0.4, 0.2
+    pitch, roll = 3.5, 4.5
+    R = euler_to_matrix(np.array([10.0, pitch, roll]), "ZYX")
+    lift = 0.5 * (L * np.sin(np.radians(pitch)) + W * np.sin(np.radians(roll)))
+    centre = np.array([0.0, 0.0, H / 2 * np.cos(np.radians(pitch)) * np.cos(np.radians(roll))])
+    centre[2] += lift
+    uv = rng.uniform([-L / 2, -W / 2], [L / 2, W / 2], (8000, 2))
+    top = np.column_stack([uv, np.full(len(uv), H / 2)]) @ R.T + centre
+    deck = rng.uniform(-0.7, 0.7, (30000, 2))
+    d = (deck - centre[:2]) @ R[:2, :2]
+    deck = deck[(np.abs(d[:, 0]) > L / 2 + 0.01) | (np.abs(d[:, 1]) > W / 2 + 0.01)]
+    pts = np.concatenate([top, np.column_stack([deck, np.zeros(len(deck))])])
+    pts[:, 2] += rng.normal(0.0, 0.002, len(pts))
+    top_centre = centre + R @ [0.0, 0.0, H / 2]
+    assert abs(top_centre[2] - 0.25) < abs(top_centre[2] - H)  # flat, the taller one is nearer
+    found = search(pts, [Footprint(L, W, H), Footprint(L, W, 0.25)]).found
+    assert [f.template for f in found] == [0]
+    assert found[0].resting_top(Footprint(L, W, H)) == pytest.approx(top_centre[2], abs=0.004)
+    # a flat candidate rests at its layer's height
+    flat = Candidate(0, 0.0, 0.0, 0.3, 0.4, 2, 1.0)
+    assert flat.resting_top(Footprint(L, W, H)) == pytest.approx(2 * H)
+
+
 def test_flying_pixels_under_a_top_edge_leave_the_top_whole(rng):
     """A depth camera's flying pixels on a carton's edge report depths between its top and
     what lies behind; along their oblique rays they land inside the top's outline, spread

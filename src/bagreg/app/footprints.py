@@ -126,6 +126,19 @@ class Candidate(NamedTuple):
         """``(N,)`` the height of its top's plane over support-frame points ``(N, 2)``."""
         return self.z_top + (xy - [self.x, self.y]) @ np.asarray(self.slope)
 
+    def resting_top(self, fp: Footprint) -> float:
+        """The height its top's centre has when, leaning at its ``slope``, it rests on its
+        lowest edge or corner on its layer's floor (``layer - 1`` cartons of ``fp`` high):
+        ``H n_z + L/2 |u_z| + W/2 |v_z|`` over that floor (``n``: the top's normal, ``u``,
+        ``v``: its length and width axes)."""
+        sx, sy = self.slope
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        gu, gv = sx * c + sy * s, -sx * s + sy * c  # the top's rise along its length, width
+        n_z = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
+        u_z, v_z = gu / np.sqrt(1.0 + gu * gu), gv / np.sqrt(1.0 + gv * gv)
+        lean = fp.height * n_z + 0.5 * (fp.length * abs(u_z) + fp.width * abs(v_z))
+        return float((self.layer - 1) * fp.height + lean)
+
     def contains(self, xy: np.ndarray, fp: Footprint, margin: float = 0.0) -> np.ndarray:
         """``(N,)`` bool: which support-frame points ``(N, 2)`` lie in its footprint grown by
         ``margin``."""

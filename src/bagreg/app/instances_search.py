@@ -872,9 +872,13 @@ def search(
         return [place(start, fp, True) for start in starts]
 
     def nearer_height(a: Candidate, b: Candidate) -> bool:  # a's height fits its top better
-        ha = a.layer * footprints[a.template].height
-        hb = b.layer * footprints[b.template].height
-        return abs(ha - hb) > HEIGHT_APART and abs(a.z_top - ha) < abs(b.z_top - hb)
+        fa, fb = footprints[a.template], footprints[b.template]
+        if abs(a.layer * fa.height - b.layer * fb.height) <= HEIGHT_APART:
+            return False
+        # each at the height its top has leaning as fitted on its lowest edge (a 0.20 m
+        # carton leaning 4.4 degrees raises its top's centre 16 mm: a 0.25 m one of the same
+        # footprint, flat, was nearer; stereo carton scene 22048)
+        return abs(a.z_top - a.resting_top(fa)) < abs(b.z_top - b.resting_top(fb))
 
     def same_carton(a: Candidate, b: Candidate) -> bool:  # either's centre inside the other
         def inside(p: Candidate, q: Candidate) -> bool:
