@@ -49,6 +49,8 @@ import numpy as np
 #: the scenes a report was made on, and what reports before issue #15 (without these keys) used
 SCENE_DEFAULTS = {"kind": "sacks", "sensor": "structured_light", "world": "plane"}
 VISIBLE = 0.5  # a bag counts as visible when at least this fraction of it is in view
+#: the camera-to-package distances (metres) the visible packages are counted by
+DISTANCE_BINS = (1.4, 2.0, 2.6)
 MATCH_M = 0.05
 CSV_HEADER = (
     "seed,truth_id,layer,visible,matched,position_mm,rotation_deg,vertical_mm,confidence,coverage,"
@@ -72,6 +74,14 @@ def _stage_sum(timing: dict[str, float], stage: str) -> float:
     ``template:stage``); NaN when no template's path reports it (the cartons' path)."""
     vals = [v for k, v in timing.items() if k == stage or k.endswith(":" + stage)]
     return sum(vals) if vals else float("nan")
+
+
+def _distance_bin(d: float) -> str:
+    """The ``DISTANCE_BINS`` range (metres, ``"lo-hi"``) distance ``d`` falls in."""
+    edges = (0.0, *DISTANCE_BINS, np.inf)
+    k = int(np.searchsorted(DISTANCE_BINS, d, side="right"))
+    hi = "" if not np.isfinite(edges[k + 1]) else f"{edges[k + 1]:.1f}"
+    return f"{edges[k]:.1f}-{hi}"
 
 
 def _visible(bag) -> float:
@@ -106,6 +116,8 @@ def run(
     visible = found_visible = visible_within = located = matched = rejected = 0
     misses: dict[str, int] = {}  # visible bags not located, by the check that rejected them
     missed = []  # (seed, truth_id, layer, visible, check)
+    # visible packages, found, within 5 mm and 2 deg, by the camera's distance to them
+    by_distance = {_distance_bin(d): [0, 0, 0] for d in (0.0, *DISTANCE_BINS)}
     per_bag = []  # every located bag against its nearest true bag (CSV_HEADER)
     errors = []  # (seed, template, message): locate refused the scene's template
     for seed in range(first_seed, first_seed + scenes):
@@ -192,6 +204,11 @@ def run(
             visible += 1
             found_visible += b.id in hit
             visible_within += b.id in within
+            d = float(np.linalg.norm(truths[b.id][:3, 3] - scene.T_base_camera[:3, 3]))
+            counts = by_distance[_distance_bin(d)]
+            counts[0] += 1
+            counts[1] += b.id in hit
+            counts[2] += b.id in within
             if b.id in hit:
                 continue
             if rejected_near[b.id] is None:  # locate refused its template
@@ -233,6 +250,8 @@ def run(
         # of the visible bags, those located and within 5 mm and 2 degrees: the issue's
         # target counted over every visible bag, a bag not located counting as a miss
         "visible_within_5mm_2deg": visible_within / max(visible, 1),
+        # "lo-hi" m -> [visible, found, within 5 mm and 2 deg]
+        "by_distance": by_distance,
         "misses": misses,
         "horizontal_mm_median": float(np.median(hor)) if hor else None,
         "vertical_mm_median": float(np.median(ver)) if ver else None,

@@ -6,7 +6,8 @@
 
 Runs ``bm_bags.run`` (ICP, the default ``locate``) on the pallet world for each kind, with the
 given sensor, and writes one ``<kind>_<seeds>.json`` per kind plus ``report_<seeds>.md``: the
-three rows and their union (every visible package counted once). Seeds 0 and up are the
+three rows and their union (every visible package counted once), and the recall and "within"
+by the camera's distance to the package (``bm_bags.DISTANCE_BINS``). Seeds 0 and up are the
 development scenes (the thresholds of issue #15's carton and support-plane work were looked at
 on seeds 0-19 of each kind); ``--first-seed 1000`` gives held-out ones.
 """
@@ -50,6 +51,29 @@ def _union(rows: list[dict]) -> dict:
         "wrong": sum(r["confidently_wrong"] for r in rows),
         "within": within / max(vis, 1),
     }
+
+
+def _distance_table(rows: list[dict]) -> list[str]:
+    """Markdown lines: recall and within 5 mm and 2 deg of the visible packages (all kinds)
+    by the camera's distance to them (``bm_bags.DISTANCE_BINS``)."""
+    bins: dict[str, list[int]] = {}
+    for r in rows:
+        for b, (v, f, w) in r.get("by_distance", {}).items():
+            t = bins.setdefault(b, [0, 0, 0])
+            t[0], t[1], t[2] = t[0] + v, t[1] + f, t[2] + w
+    if not bins:
+        return []
+    out = [
+        "",
+        "By the camera's distance to the package (all kinds):",
+        "",
+        "| distance (m) | visible | recall | within 5 mm & 2 deg (of visible) |",
+        "|---|---|---|---|",
+    ]
+    for b, (v, f, w) in bins.items():
+        rec, wit = ("-", "-") if not v else (f"{f / v:.3f}", f"{w / v:.3f}")
+        out.append(f"| {b} | {v} | {rec} | {wit} |")
+    return out
 
 
 def main() -> None:
@@ -103,6 +127,7 @@ def main() -> None:
         f"| all {sum(counts)} | {u['visible']} | {u['recall']:.3f} | {u['precision']:.3f} | "
         f"{u['wrong']} | | | {u['within']:.3f} | | |"
     )
+    lines += _distance_table(rows)
     text = "\n".join(lines) + "\n"
     (args.out / f"report_{tag}.md").write_text(text)
     print(text)

@@ -180,3 +180,17 @@ def test_bag_benchmark_records_a_template_locate_refuses():
         assert row["locate_errors"] == len(templates)
         assert row["misses"].get("locate error") == row["visible_bags"] > 0
         assert "box:" in row["locate_error_examples"][0]
+    # every visible carton counted once by the camera's distance to it, and found there
+    bins = row["by_distance"]
+    assert list(bins) == ["0.0-1.4", "1.4-2.0", "2.0-2.6", "2.6-"]
+    assert sum(v for v, _, _ in bins.values()) == row["visible_bags"]
+    found = sum(f for _, f, _ in bins.values())
+    assert found == round(row["recall_visible"] * row["visible_bags"])
+    assert sum(w for _, _, w in bins.values()) <= found
+    cam = scene.T_base_camera[:3, 3]
+    near = [
+        np.linalg.norm((scene.T_base_world @ b.T_world_bag)[:3, 3] - cam)
+        for b in scene.bags
+        if b.visible_points >= 0.5 * b.footprint_pixels
+    ]
+    assert bins[bm._distance_bin(float(np.median(near)))][0] > 0
