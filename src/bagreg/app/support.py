@@ -148,7 +148,9 @@ class SupportPlane(NamedTuple):
         rivals: ``choose_support(flat_tops=True)``, where the chosen plane is not the
             best-scoring: the farther planes that score nearly as well (``TIE_FRACTION``),
             nearest first (a deck under the floor's score; the deck and the floor under a
-            sack's flat top); the cartons' search decides among them.
+            sack's flat top), then the plane holding the most tops where it did not pass as
+            flat and holds more than the chosen one (a deck whose band holds its cross
+            boards and the cartons' lowest sides); the cartons' search decides among them.
     """
 
     normal: np.ndarray
