@@ -58,9 +58,8 @@ def _distance_table(rows: list[dict]) -> list[str]:
     by the camera's distance to them (``bm_bags.DISTANCE_BINS``)."""
     bins: dict[str, list[int]] = {}
     for r in rows:
-        for b, (v, f, w) in r.get("by_distance", {}).items():
-            t = bins.setdefault(b, [0, 0, 0])
-            t[0], t[1], t[2] = t[0] + v, t[1] + f, t[2] + w
+        for b, counts in r.get("by_distance", {}).items():
+            bins[b] = [a + c for a, c in zip(bins.get(b, [0, 0, 0]), counts, strict=True)]
     if not bins:
         return []
     out = [

@@ -408,13 +408,14 @@ def choose_support(
     else:  # planes are nearest the camera first: the first that is nearly as good
         j = next(k for k, s in enumerate(scores) if s >= TIE_FRACTION * best)
     rivals: list[SupportPlane] = []
+
+    def apart(k: int) -> bool:  # plane k is neither the chosen one nor a rival already
+        taken = [planes[j][1]] + [r.offset for r in rivals]
+        return all(abs(planes[k][1] - o) > PLANE_DISTANCE for o in taken)
+
     if flat_tops and 0.0 < scores[j] < best:  # the chosen plane is not the best-scoring
         for k in range(j + 1, len(planes)):
-            apart = all(
-                abs(planes[k][1] - o) > PLANE_DISTANCE
-                for o in [planes[j][1]] + [r.offset for r in rivals]
-            )
-            if scores[k] >= TIE_FRACTION * best and apart:
+            if scores[k] >= TIE_FRACTION * best and apart(k):
                 rivals.append(SupportPlane(*planes[k], scores[k], cands))
     if flat_tops:
         # the plane that holds the most tops, where it did not pass as flat and holds more
@@ -424,11 +425,7 @@ def choose_support(
         # realistic carton scene 22006, mixed 22024); the search on it tells
         # (``boxes.find_cartons``)
         k = int(np.argmax(raw))
-        apart = all(
-            abs(planes[k][1] - o) > PLANE_DISTANCE
-            for o in [planes[j][1]] + [r.offset for r in rivals]
-        )
-        if scores[k] < 0.0 and raw[k] > max(scores[j], 0.0) and apart:
+        if scores[k] < 0.0 and raw[k] > max(scores[j], 0.0) and apart(k):
             rivals.append(SupportPlane(*planes[k], raw[k], cands))
     n, d = planes[j]
     return SupportPlane(n, d, max(scores[j], 0.0), cands, rivals=tuple(rivals))
