@@ -458,6 +458,29 @@ def test_sacks_pressed_together_without_a_seam_are_split_when_one_fit_fails(monk
     assert not locate(_cloud(scene), template, scene.T_base_camera).bags
 
 
+def test_a_second_sack_in_a_fit_rejected_for_its_confidence_is_fitted_too(monkeypatch):
+    """Structured-light pallet scene 23001: two cement sacks side by side, one cut by the
+    image border (58% in view), one instance of 1.3 sacks' footprint (under ``split_ratio``:
+    not split). The sack wholly in view is fitted right, but only 48% of the instance's
+    points lie on it and the fit is rejected. Claimed (``fitting.claim``): its inliers
+    refitted and the rest fitted as a second sack, both are found within 5 mm, with the
+    fraction of the instance the two explain (0.84) as their confidence."""
+    import bagreg.app.locate as loc
+    from bagreg.app.demo import measure
+    from bagreg.data.scenes import SceneConfig
+
+    scene = render_scene(23001, SceneConfig(kind="sacks", world="pallet"))
+    template = scene.bags[0].template
+    res = locate(_cloud(scene), template, scene.T_base_camera)
+    errs = measure(res, scene)
+    assert sorted(e.truth_id for e in errs) == [0, 1]
+    assert all(e.position_mm < 5 and e.rotation_deg < 3 for e in errs)
+    assert all(0.6 < b.confidence < 0.95 for b in res.bags)
+    monkeypatch.setattr(loc, "claim", lambda ctx, fitted: None)
+    res = locate(_cloud(scene), template, scene.T_base_camera)
+    assert not res.bags and [r.check for r in res.rejected] == ["confidence"]
+
+
 def _domes(sacks, turn_deg, length=0.55, width=0.35, height=0.09, seed=0):
     """Filled sacks seen from above: each ``(x, y, yaw_deg)`` a dome ``height`` high on a
     ``length x width`` footprint, whose seams with its neighbours sag to a third of that, the

@@ -4,7 +4,8 @@ Per instance: its observed points, split into the bags it seems to hold (``insta
 per bag, a coarse fit of its hypotheses (``coarse_fit``: the initial poses of the plane and
 the bag's axes, or a global method's pose); the points of touching bags shared out among
 their coarse fits (``instance_parts``); per bag, the final fit and its checks
-(``final_fit``: a sack's own surface model, or fine ICP for other templates). Every ICP runs
+(``final_fit``: a sack's own surface model, or fine ICP for other templates); where a fit
+fails only for its confidence, a second bag in its points (``claim``). Every ICP runs
 through the ``RegistrationMethod`` interface on the template prepared once
 (``PreparedTemplate``: its normals and KD-tree).
 """
@@ -180,7 +181,16 @@ def final_pose(ctx: FitContext, part: Part) -> FinalPose:
     return FinalPose(sf.T_bag_obs, sf.fill, deformed, cKDTree(deformed))
 
 
-def final_fit(ctx: FitContext, part: Part) -> Candidate | Rejected:
+class Fitted(NamedTuple):
+    """One bag's final fit and its checks: the part fitted, its pose, and the candidate or
+    why not."""
+
+    part: Part
+    pose: FinalPose
+    result: Candidate | Rejected
+
+
+def final_fit(ctx: FitContext, part: Part) -> Fitted:
     """The final fit of one bag and its checks: a candidate, or why not (``checks``)."""
     pose = final_pose(ctx, part)
     m = measure(
@@ -196,10 +206,11 @@ def final_fit(ctx: FitContext, part: Part) -> Candidate | Rejected:
     T_camera_bag = inverse(pose.T_bag_camera)
     failure = first_failure(m, ctx.cfg)
     if failure is not None:
-        return Rejected(
+        rejected = Rejected(
             part.instance, len(part.obs), m.confidence, failure.reason, failure.check, T_camera_bag
         )
-    return Candidate(
+        return Fitted(part, pose, rejected)
+    candidate = Candidate(
         part.instance,
         T_camera_bag,
         m.confidence,
@@ -210,3 +221,35 @@ def final_fit(ctx: FitContext, part: Part) -> Candidate | Rejected:
         m.free_space,
         m.in_view,
     )
+    return Fitted(part, pose, candidate)
+
+
+def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate] | None:
+    """Two bags in place of a fit rejected for its confidence alone, where its points hold
+    a second bag: the fit refitted on the points that lie on it (its inliers), and a fit of
+    the rest from its own coarse fit. Both must pass every check, and together explain at
+    least ``min_confidence`` of the points; each reports that joint fraction as its
+    confidence. ``None`` otherwise.
+
+    Two sacks side by side, one cut by the image border, make an instance of less than
+    ``split_ratio`` footprints, which is not split: the sack wholly in view is fitted right
+    (1-2 mm) but only half the instance's points lie on it."""
+    part, pose = fitted.part, fitted.pose
+    T = pose.T_bag_camera
+    d, _ = pose.shape_tree.query(part.obs @ T[:3, :3].T + T[:3, 3])
+    on = d <= ctx.cfg.inlier_distance
+    if on.sum() < 3 or (~on).sum() < 3:
+        return None
+    own = final_fit(ctx, Part(part.instance, part.obs[on], T)).result
+    if not isinstance(own, Candidate):
+        return None
+    rest = part.obs[~on]
+    T_rest = coarse_fit(ctx, BagJob(rest, rest, 1000 + part.instance))
+    other = final_fit(ctx, Part(part.instance, rest, T_rest)).result
+    if not isinstance(other, Candidate):
+        return None
+    joint = (own.confidence * on.sum() + other.confidence * len(rest)) / len(part.obs)
+    if joint < ctx.cfg.min_confidence:
+        return None
+    joint = float(joint)
+    return own._replace(confidence=joint), other._replace(confidence=joint)

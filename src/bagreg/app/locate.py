@@ -25,7 +25,15 @@ from bagreg.app.config import (
     RAW_POINTS,
     LocateConfig,
 )
-from bagreg.app.fitting import FitContext, coarse_fit, final_fit, instance_jobs, instance_parts
+from bagreg.app.fitting import (
+    FitContext,
+    Fitted,
+    claim,
+    coarse_fit,
+    final_fit,
+    instance_jobs,
+    instance_parts,
+)
 from bagreg.app.grasp import pick_order, to_located
 from bagreg.app.instances import footprint_area, full_resolution, plane_coords, split_touching
 from bagreg.app.results import Candidate, LocatedBag, LocateResult, Rejected
@@ -185,7 +193,7 @@ def _fit_bags(ctx: FitContext, run: Callable[[Callable, Iterable], Iterable]) ->
     n = len(ctx.segmentation.instances)
     split = list(run(lambda i: instance_jobs(ctx, i), range(n)))
     t_split = time.perf_counter()
-    finals, t_coarse = _fit_split(ctx, run, split)
+    fitted, t_coarse = _fit_split(ctx, run, split)
     # second chance: an instance of several bags' area left whole (or in fewer parts) because
     # no seam showed between them (sacks pressed together, a far camera's blur), whose every
     # fit was rejected, is split all the same; its parts' fits replace it where one holds
@@ -193,7 +201,7 @@ def _fit_bags(ctx: FitContext, run: Callable[[Callable, Iterable], Iterable]) ->
         i
         for i, inst in enumerate(split)
         if ctx.cfg.split
-        and all(isinstance(f, Rejected) for f in finals if f.instance == i)
+        and all(isinstance(f.result, Rejected) for f in fitted if f.part.instance == i)
         and _area_ratio(ctx, i) >= ctx.cfg.split_ratio
     ]
     if retry:
@@ -206,9 +214,17 @@ def _fit_bags(ctx: FitContext, run: Callable[[Callable, Iterable], Iterable]) ->
         if again:
             fits, _ = _fit_split(ctx, run, [inst for _, inst in again], [i for i, _ in again])
             for i, _ in again:
-                mine = [f for f in fits if f.instance == i]
-                if any(isinstance(f, Candidate) for f in mine):
-                    finals = [f for f in finals if f.instance != i] + mine
+                mine = [f for f in fits if f.part.instance == i]
+                if any(isinstance(f.result, Candidate) for f in mine):
+                    fitted = [f for f in fitted if f.part.instance != i] + mine
+    # third: a fit rejected for its confidence alone whose points hold a second bag (one
+    # beside it that the split did not tell apart) becomes two (``fitting.claim``)
+    finals: list[Candidate | Rejected] = []
+    low = [f for f in fitted if isinstance(f.result, Rejected) and f.result.check == "confidence"]
+    claims = dict(zip(map(id, low), run(lambda f: claim(ctx, f), low), strict=True))
+    for f in fitted:
+        pair = claims.get(id(f))
+        finals += [f.result] if pair is None else list(pair)
     return _Fits(finals, t_split, t_coarse, time.perf_counter())
 
 
@@ -224,7 +240,7 @@ def _fit_split(
     run: Callable[[Callable, Iterable], Iterable],
     split: list,
     ids: list[int] | None = None,
-) -> tuple[list[Candidate | Rejected], float]:
+) -> tuple[list[Fitted], float]:
     """The coarse and final fits of the bags of split instances (``instance_jobs``; ``ids``:
     their instance numbers, ``0..`` by default), and when the coarse fits ended."""
     ids = list(range(len(split))) if ids is None else ids
