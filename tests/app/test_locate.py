@@ -481,6 +481,23 @@ def test_a_second_sack_in_a_fit_rejected_for_its_confidence_is_fitted_too(monkey
     assert not res.bags and [r.check for r in res.rejected] == ["confidence"]
 
 
+@pytest.mark.parametrize("seed", [22002, 23018])
+def test_a_lone_sack_stands_on_the_deck_not_on_a_plane_its_crown_s_height_under_it(seed):
+    """Structured-light pallet scenes: one sack on a deck whose crown stands at 0.8 of its
+    template's height (filled to 85-100%, and a dome). Counted only at the template's
+    height, the plane of the cross boards under the deck's gaps (22002, 22 mm under it) or
+    the floor (23018, seen from 3.1 m) scored best, the deck was fitted with the sack, and
+    the fit was rejected for its confidence; counted over the crown
+    (``support.SACK_TOP_LOW``), the deck is the support and the sack is found."""
+    from bagreg.app.demo import measure
+    from bagreg.data.scenes import SceneConfig
+
+    scene = render_scene(seed, SceneConfig(kind="sacks", world="pallet"))
+    res = locate(_cloud(scene), scene.bags[0].template, scene.T_base_camera)
+    errs = measure(res, scene)
+    assert len(errs) == 1 and errs[0].position_mm < 5 and errs[0].rotation_deg < 2
+
+
 def _domes(sacks, turn_deg, length=0.55, width=0.35, height=0.09, seed=0):
     """Filled sacks seen from above: each ``(x, y, yaw_deg)`` a dome ``height`` high on a
     ``length x width`` footprint, whose seams with its neighbours sag to a third of that, the

@@ -230,3 +230,23 @@ def test_a_deck_that_does_not_pass_as_flat_is_still_searched(rng):
     assert [round(r.offset, 2) for r in sp.rivals] == [0.99]  # the deck, 5 mm up by its sides
     # sacks are not searched on rivals: their support stays a flat plane's
     assert not choose_support(pts, [0.2]).rivals
+
+
+def test_a_sack_s_crown_below_its_template_height_still_stands_on_the_deck(rng):
+    """A structured-light camera 2 m over a deck 0.113 m above the floor, one 0.12 m sack on
+    the deck, filled to 85%: its crown, a dome, peaks at 0.10 m and most of it lies lower
+    (pallet scene 25's). Counted only at the template's height, the sack scores nothing for
+    the deck, while the deck, at about that height over the floor, makes the floor the
+    support. Counted over the crown (``SACK_TOP_LOW``), the deck is the support."""
+    from bagreg.app.support import SACK_TOP_LOW, choose_support
+
+    u, v = rng.uniform(-1, 1, (2, 3000))
+    keep = u**2 + v**2 < 1
+    dome = 0.12 * 0.85 * np.sqrt(1 - u[keep] ** 2 - v[keep] ** 2 + 1e-12)
+    crown = np.column_stack([0.3 * u[keep], 0.2 * v[keep], 2.031 - dome])
+    crown[:, 2] += rng.normal(0.0, 0.002, len(crown))
+    pts = np.concatenate(
+        [_layer(rng, 16000, 2.144, 0.002, 1.5), _layer(rng, 2000, 2.031, 0.002, 0.5), crown]
+    )
+    assert choose_support(pts, [0.12]).offset == pytest.approx(2.144, abs=0.01)
+    assert choose_support(pts, [0.12], low=SACK_TOP_LOW).offset == pytest.approx(2.031, abs=0.01)

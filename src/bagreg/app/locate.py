@@ -297,9 +297,11 @@ def locate(
     if not preprocess_cfg.plane.enabled:
         support = None
     elif support is None and cfg.support == "packages" and len(sample) >= 3:
-        from bagreg.app.support import choose_support
+        from bagreg.app.support import SACK_TOP_LOW, choose_support
 
-        sp = choose_support(sample, [float(np.ptp(tmpl.points[:, 2]))])
+        crown = template in TEMPLATES or template.startswith("sack:")
+        low = SACK_TOP_LOW if crown else 1.0
+        sp = choose_support(sample, [float(np.ptp(tmpl.points[:, 2]))], low=low)
         support = (sp.normal, sp.offset)
     seg = preprocess(sample, preprocess_cfg, given_plane=support)
     settings = {}

@@ -54,6 +54,13 @@ SPREAD_MIN_SHARE = 0.2
 #: for packages of that height: with one or two sacks on a deck, the deck scored 0.2-0.4 of
 #: the floor (pallet world, seeds 1, 2, 5, 6; at 0.5 the floor was chosen there)
 TIE_FRACTION = 0.1
+#: a sack's top is a crown, not a plane at its template's height: filled to 85-100% (the
+#: scenes' deformation model), sagging and dented, its points stand mostly between this
+#: fraction of the height and the height (the peak of the crowns' heights lay at 0.76-0.80
+#: of it in pallet scenes 25, 21003 and 23018, where counting only the points at the
+#: template's height gave the deck 3% of the floor's score: the floor, the deck's height
+#: under it, was chosen, and the deck was fitted with each sack)
+SACK_TOP_LOW = 0.6
 #: ``choose_support(flat_tops=True)``: where no plane in view has this fraction of the points
 #: standing on it as package tops, the deck is taken as out of sight (a camera close over a
 #: full layer sees only its tops; one far up sees the floor and the tops, the deck between
@@ -323,18 +330,25 @@ def support_noise(points: np.ndarray, support: SupportPlane) -> float:
     return plane_noise(points, support.normal, offset)
 
 
-def _support_score(sub: np.ndarray, n: np.ndarray, d: float, heights: list[float]) -> float:
+def _support_score(
+    sub: np.ndarray, n: np.ndarray, d: float, heights: list[float], low: float = 1.0
+) -> float:
     """The fraction of points ``sub`` standing as the tops of packages of ``heights`` on the
-    plane ``(n, d)``."""
+    plane ``(n, d)``: within ``top_band`` of a height, or between ``low`` times it and it."""
     h = sub @ n + d
     on = np.zeros(len(sub), dtype=bool)
     for top in heights:
-        on |= np.abs(h - top) <= top_band(top)
+        band = top_band(top)
+        on |= (h >= low * top - band) & (h <= top + band)
     return float(on.mean())
 
 
 def choose_support(
-    points: np.ndarray, heights: list[float], seed: int = 0, flat_tops: bool = False
+    points: np.ndarray,
+    heights: list[float],
+    seed: int = 0,
+    flat_tops: bool = False,
+    low: float = 1.0,
 ) -> SupportPlane:
     """The support plane under the packages of the given top ``heights`` (metres above their
     own bottom), among the planes parallel to the dominant one in ``points`` (camera frame,
@@ -342,7 +356,10 @@ def choose_support(
 
     ``flat_tops``: the packages' tops are planes (cartons). Where no plane in view scores
     ``MIN_SUPPORT_SCORE``, the support may then be inferred a template's height under the
-    highest flat plane (``SupportPlane.inferred_from``), where that scores better."""
+    highest flat plane (``SupportPlane.inferred_from``), where that scores better.
+
+    ``low``: the tops' points stand between ``low`` times each height and the height (a
+    sack's crown: ``SACK_TOP_LOW``); 1 where a template's top is at its height."""
     planes = parallel_planes(points, seed)
     if not planes:
         raise BagregError(
@@ -351,7 +368,7 @@ def choose_support(
         )
     stride = max(1, len(points) // PLANE_POINTS)
     sub = points[::stride]
-    scores = [_support_score(sub, n, d, heights) for n, d in planes]
+    scores = [_support_score(sub, n, d, heights, low) for n, d in planes]
     # only flat planes can be supports: a layer of sacks' crowns is a peak of the height
     # histogram too, but a bumpy one (its spread several times the floor's or deck's)
     spread = [plane_spread(sub, n, d) for n, d in planes]
@@ -392,7 +409,7 @@ def choose_support(
         # only a lesser peak of the 1 cm bins: where none of the planes holds any sack,
         # the best-scoring of those lesser peaks does, if it scores as a support
         weak = parallel_planes(points, seed, weak=True)
-        wscores = [_support_score(sub, n, d, heights) for n, d in weak]
+        wscores = [_support_score(sub, n, d, heights, low) for n, d in weak]
         if wscores and max(wscores) >= MIN_SUPPORT_SCORE and max(wscores) > best:
             k = int(np.argmax(wscores))
             extra = [(d, s) for (_, d), s in zip(weak, wscores, strict=True)]
