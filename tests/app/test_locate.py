@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from bagreg.app.locate import locate
+from bagreg.app.locate import LocateConfig, locate
 from bagreg.data.bags import SACK_SYMMETRIES, TEMPLATES, Deformation, get_template, sample_sack_top
 from bagreg.data.scenes import SceneConfig, render_scene, write_scene
 from bagreg.errors import BagregError
@@ -476,6 +476,9 @@ def test_a_second_sack_in_a_fit_rejected_for_its_confidence_is_fitted_too(monkey
     assert sorted(e.truth_id for e in errs) == [0, 1]
     assert all(e.position_mm < 5 and e.rotation_deg < 3 for e in errs)
     assert all(0.6 < b.confidence < 0.95 for b in res.bags)
+    # the two must explain min_confidence of the instance together
+    strict = LocateConfig(min_confidence=0.9)
+    assert not locate(_cloud(scene), template, scene.T_base_camera, strict).bags
     monkeypatch.setattr(loc, "claim", lambda ctx, fitted: None)
     res = locate(_cloud(scene), template, scene.T_base_camera)
     assert not res.bags and [r.check for r in res.rejected] == ["confidence"]
