@@ -219,11 +219,11 @@ def _fit_bags(ctx: FitContext, run: Callable[[Callable, Iterable], Iterable]) ->
                     fitted = [f for f in fitted if f.part.instance != i] + mine
     # third: a fit rejected for its confidence alone whose points hold a second bag (one
     # beside it that the split did not tell apart) becomes two (``fitting.claim``)
+    low = [k for k, f in enumerate(fitted) if getattr(f.result, "check", "") == "confidence"]
+    pairs = dict(zip(low, run(lambda k: claim(ctx, fitted[k]), low), strict=True))
     finals: list[Candidate | Rejected] = []
-    low = [f for f in fitted if isinstance(f.result, Rejected) and f.result.check == "confidence"]
-    claims = dict(zip(map(id, low), run(lambda f: claim(ctx, f), low), strict=True))
-    for f in fitted:
-        pair = claims.get(id(f))
+    for k, f in enumerate(fitted):
+        pair = pairs.get(k)
         finals += [f.result] if pair is None else list(pair)
     return _Fits(finals, t_split, t_coarse, time.perf_counter())
 
