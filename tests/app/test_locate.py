@@ -484,6 +484,24 @@ def test_a_second_sack_in_a_fit_rejected_for_its_confidence_is_fitted_too(monkey
     assert not res.bags and [r.check for r in res.rejected] == ["confidence"]
 
 
+def test_no_second_bag_is_claimed_over_the_first(monkeypatch):
+    """Plane scene 1033: two second-layer sacks 14 cm apart on a bottom one. Their fit as one
+    (45 mm off) is rejected for its confidence; refitted on its inliers (35 mm off) and with
+    the rest fitted (13 mm off), the two pass every check, but they lie one over the other
+    (70% of a footprint shared): no side-by-side pair, nothing claimed
+    (``fitting.MAX_CLAIM_OVERLAP``)."""
+    import bagreg.app.fitting as fitting
+    from bagreg.app.demo import measure
+
+    scene = render_scene(1033)
+    template = scene.bags[0].template
+    errs = measure(locate(_cloud(scene), template, scene.T_base_camera), scene)
+    assert errs and all(e.position_mm < 20 for e in errs)
+    monkeypatch.setattr(fitting, "MAX_CLAIM_OVERLAP", 1.0)
+    errs = measure(locate(_cloud(scene), template, scene.T_base_camera), scene)
+    assert any(e.position_mm > 20 for e in errs)  # the guard is what keeps it out
+
+
 @pytest.mark.parametrize("seed", [22002, 23018])
 def test_a_lone_sack_stands_on_the_deck_not_on_a_plane_its_crown_s_height_under_it(seed):
     """Structured-light pallet scenes: one sack on a deck whose crown stands at 0.8 of its

@@ -19,7 +19,7 @@ import numpy as np
 
 from bagreg.app.checks import DepthIndex, first_failure, measure
 from bagreg.app.config import CLEAR_FIT, COARSE_POINTS, FIT_POINTS, SACK_FIT_POINTS, LocateConfig
-from bagreg.app.instances import initial_poses, split_touching
+from bagreg.app.instances import initial_poses, plane_coords, split_touching
 from bagreg.app.results import Candidate, Rejected
 from bagreg.app.sack_fit import fit_sack
 from bagreg.data.bags import SackShape
@@ -181,6 +181,31 @@ def final_pose(ctx: FitContext, part: Part) -> FinalPose:
     return FinalPose(sf.T_bag_obs, sf.fill, deformed, cKDTree(deformed))
 
 
+#: ``claim``'s two bags may share at most this fraction of the smaller footprint on the
+#: support plane: touching sacks meet at their rims, while a wrong fit between two sacks of a
+#: pile and a fit of the rest lie one over the other (plane scene 1033: two second-layer
+#: sacks 14 cm apart, claimed as a fit 35 mm off and one 13 mm off, over each other)
+MAX_CLAIM_OVERLAP = 0.2
+
+
+def _overlap(ctx: FitContext, a: Candidate, b: Candidate) -> float:
+    """The fraction of the smaller of two fitted bags' footprints (the template at each pose,
+    on the support plane) that lies within the other's."""
+    from scipy.spatial import cKDTree
+
+    tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
+    feet = [
+        plane_coords(tmpl @ c.T_camera_bag[:3, :3].T + c.T_camera_bag[:3, 3], normal)
+        for c in (a, b)
+    ]
+    reach = 2.0 * np.sqrt(ctx.footprint / len(tmpl))  # twice the template's point spacing
+    shared = [
+        float((cKDTree(feet[1 - k]).query(feet[k], distance_upper_bound=reach)[0] <= reach).mean())
+        for k in (0, 1)
+    ]
+    return max(shared)
+
+
 class Fitted(NamedTuple):
     """One bag's final fit and its checks: the part fitted, its pose, and the candidate or
     why not."""
@@ -249,7 +274,7 @@ def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate] | None
     if not isinstance(other, Candidate):
         return None
     joint = (own.confidence * on.sum() + other.confidence * len(rest)) / len(part.obs)
-    if joint < ctx.cfg.min_confidence:
+    if joint < ctx.cfg.min_confidence or _overlap(ctx, own, other) > MAX_CLAIM_OVERLAP:
         return None
     joint = float(joint)
     return own._replace(confidence=joint), other._replace(confidence=joint)
