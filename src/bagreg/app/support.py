@@ -61,6 +61,11 @@ TIE_FRACTION = 0.1
 #: template's height gave the deck 3% of the floor's score: the floor, the deck's height
 #: under it, was chosen, and the deck was fitted with each sack)
 SACK_TOP_LOW = 0.6
+#: ... and so a band of the sacks' lowest sides, within this many template heights over the
+#: deck, ties with the deck: of two such planes the one holding more points is the support
+#: (the sack fit's ``rest_on_support`` reach; a parametric sack alone on a plane found a
+#: band 25 mm over it, and stereo scene 19 one 24 mm over its deck)
+SIDES_REACH = 0.3
 #: ``choose_support(flat_tops=True)``: where no plane in view has this fraction of the points
 #: standing on it as package tops, the deck is taken as out of sight (a camera close over a
 #: full layer sees only its tops; one far up sees the floor and the tops, the deck between
@@ -343,6 +348,28 @@ def _support_score(
     return float(on.mean())
 
 
+def _under_sides(
+    sub: np.ndarray,
+    planes: list[tuple[np.ndarray, float]],
+    scores: list[float],
+    j: int,
+    reach: float,
+) -> int:
+    """Plane ``j``, or the flat plane holding more points that lies within ``reach`` under it
+    (and so on down): counted over the crowns, a band of the packages' lowest sides a few
+    centimetres over the deck ties with the deck and, nearer the camera, would be chosen."""
+    held = [float((np.abs(sub @ n + d) <= PLANE_DISTANCE).mean()) for n, d in planes]
+    moved = True
+    while moved:
+        moved = False
+        for m in range(j + 1, len(planes)):
+            gap = planes[m][1] - planes[j][1]
+            if 0.0 < gap <= reach and scores[m] >= 0.0 and held[m] > held[j]:
+                j, moved = m, True
+                break
+    return j
+
+
 def choose_support(
     points: np.ndarray,
     heights: list[float],
@@ -424,6 +451,8 @@ def choose_support(
             j = int(np.argmin(spread))
     else:  # planes are nearest the camera first: the first that is nearly as good
         j = next(k for k, s in enumerate(scores) if s >= TIE_FRACTION * best)
+        if low < 1.0:
+            j = _under_sides(sub, planes, scores, j, SIDES_REACH * max(heights))
     rivals: list[SupportPlane] = []
 
     def apart(k: int) -> bool:  # plane k is neither the chosen one nor a rival already
