@@ -273,8 +273,7 @@ def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate] | None
     other = final_fit(ctx, Part(part.instance, rest, T_rest)).result
     if not isinstance(other, Candidate):
         return None
-    joint = (own.confidence * on.sum() + other.confidence * len(rest)) / len(part.obs)
+    joint = float(own.confidence * on.sum() + other.confidence * len(rest)) / len(part.obs)
     if joint < ctx.cfg.min_confidence or _overlap(ctx, own, other) > MAX_CLAIM_OVERLAP:
         return None
-    joint = float(joint)
     return own._replace(confidence=joint), other._replace(confidence=joint)

@@ -37,7 +37,7 @@ from bagreg.app.fitting import (
 from bagreg.app.grasp import pick_order, to_located
 from bagreg.app.instances import footprint_area, full_resolution, plane_coords, split_touching
 from bagreg.app.results import Candidate, LocatedBag, LocateResult, Rejected
-from bagreg.data.bags import SACK_SYMMETRIES, TEMPLATES, get_template, template_cloud
+from bagreg.data.bags import SACK_SYMMETRIES, TEMPLATES, SackShape, get_template, template_cloud
 from bagreg.errors import BagregError
 from bagreg.methods import PreparedTemplate, RegistrationMethod, get_method
 from bagreg.methods.learned import WEIGHTS_DIR
@@ -157,12 +157,7 @@ def _context(
     space seen (directions about a voxel wide at the scene's typical depth), the prepared
     template and the methods."""
     depth_cell = voxel / max(float(np.median(np.abs(sample[:, 2]))), 1e-3)
-    named = template in TEMPLATES  # one of ours (a file may share a template's name)
-    sack = get_template(tmpl.name) if named else None
-    if template.startswith("sack:"):  # the parametric sack at a size of the user's
-        from bagreg.app.templates import parse_template
-
-        sack = parse_template(template).sack
+    sack = _sack_shape(template, tmpl)
     return FitContext(
         cfg=cfg,
         template=_prepared(template, tmpl.points),
@@ -176,6 +171,16 @@ def _context(
         footprint=footprint_area(tmpl.points[:, :2]),
         height=float(np.ptp(tmpl.points[:, 2])),
     )
+
+
+def _sack_shape(template: str, tmpl: Template) -> SackShape | None:
+    """The sack shape of one of our sack templates or a parametric ``sack:LxWxH``; ``None``
+    for a template file (a file may share a template's name)."""
+    if template.startswith("sack:"):  # the parametric sack at a size of the user's
+        from bagreg.app.templates import parse_template
+
+        return parse_template(template).sack
+    return get_template(tmpl.name) if template in TEMPLATES else None
 
 
 class _Fits(NamedTuple):
@@ -299,8 +304,7 @@ def locate(
     elif support is None and cfg.support == "packages" and len(sample) >= 3:
         from bagreg.app.support import SACK_TOP_LOW, choose_support
 
-        crown = template in TEMPLATES or template.startswith("sack:")
-        low = SACK_TOP_LOW if crown else 1.0
+        low = SACK_TOP_LOW if _sack_shape(template, tmpl) is not None else 1.0
         sp = choose_support(sample, [float(np.ptp(tmpl.points[:, 2]))], low=low)
         support = (sp.normal, sp.offset)
     seg = preprocess(sample, preprocess_cfg, given_plane=support)

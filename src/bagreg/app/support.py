@@ -359,14 +359,10 @@ def _under_sides(
     (and so on down): counted over the crowns, a band of the packages' lowest sides a few
     centimetres over the deck ties with the deck and, nearer the camera, would be chosen."""
     held = [float((np.abs(sub @ n + d) <= PLANE_DISTANCE).mean()) for n, d in planes]
-    moved = True
-    while moved:
-        moved = False
-        for m in range(j + 1, len(planes)):
-            gap = planes[m][1] - planes[j][1]
-            if 0.0 < gap <= reach and scores[m] >= 0.0 and held[m] > held[j]:
-                j, moved = m, True
-                break
+    for m in range(j + 1, len(planes)):  # nearest the camera first: each under the last
+        gap = planes[m][1] - planes[j][1]
+        if 0.0 < gap <= reach and scores[m] >= 0.0 and held[m] > held[j]:
+            j = m
     return j
 
 
