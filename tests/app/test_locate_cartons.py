@@ -176,6 +176,49 @@ def test_of_two_sizes_the_better_scoring_takes_the_carton():
 
 
 @pytest.mark.slow
+def test_a_carton_cut_by_the_border_takes_the_template_its_height_fits():
+    """Two templates of one footprint, 0.40 x 0.30 x 0.20 and x 0.25: on a carton cut by the
+    frame's border the better score decided, whatever the heights, and a 0.20 m carton was
+    reported as the 0.25 m one, its origin 5 cm under the deck (structured-light carton
+    scene 24041, its first carton). Cut or whole, the template whose layer's height is
+    nearer the carton's top wins."""
+    from bagreg.app.templates import parse_templates
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(24041, SceneConfig(kind="cartons", world="pallet"))
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    assert len(res.bags) == len(scene.bags) == 5
+    for b in scene.bags:
+        T = scene.T_base_world @ b.T_world_bag
+        near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < 0.02]
+        assert [f.template for f in near] == [parse_templates(b.template)[0].name]
+        assert np.linalg.norm(near[0].T_frame_bag[:3, 3] - T[:3, 3]) < 0.005
+
+
+@pytest.mark.slow
+def test_two_small_footprints_tiling_a_larger_cartons_top_are_that_carton():
+    """Two 0.40 x 0.30 footprints tile a 0.60 x 0.40 top, each with its inner side on the flat
+    top and its other three on the carton's outline: both halves were reported, the 0.60 x
+    0.40 carton not (structured-light mixed scene 23048, its second package). A carton kept
+    with one side that shows no outline is tried as a larger template across that side."""
+    from bagreg.app.templates import parse_templates
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(23048, SceneConfig(kind="mixed", world="pallet"))
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    assert len(res.bags) == len(scene.bags) == 3
+    big = scene.bags[1]
+    T = scene.T_base_world @ big.T_world_bag
+    near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < 0.2]
+    assert [f.template for f in near] == [parse_templates(big.template)[0].name]
+    assert np.linalg.norm(near[0].T_frame_bag[:3, 3] - T[:3, 3]) < 0.005
+
+
+@pytest.mark.slow
 def test_a_sacks_flat_top_is_no_support_for_the_cartons():
     """A feed sack's top is flat, 7 cm over the deck, and nearer the camera: scoring a tenth
     of the deck's as a support it was chosen, and none of the six cartons beside it was

@@ -133,6 +133,13 @@ PASSES, NEIGHBOUR_GAP, NEIGHBOUR_FILL = 10, 0.005, 0.7
 #: whose layer's height is nearer the carton's fitted top wins (their footprints may be
 #: alike: 0.40 x 0.30 x 0.20 and 0.40 x 0.30 x 0.25), whatever scores better
 HEIGHT_APART = 0.02
+#: a whole carton kept with one side that shows no outline (its top runs on past it, no dip)
+#: may be half of a larger template's top: two 0.40 x 0.30 footprints tile a 0.60 x 0.40 one,
+#: the inner side of either on a flat top (structured-light mixed scene 23048, where both
+#: halves were reported and the 0.60 x 0.40 carton was not). Each other template whose
+#: footprint holds it, its other side within this (metres) of the carton's, is placed across
+#: that side, flush with its other three, and competes as a rival
+EXTEND_TOL = 0.01
 
 
 def overlapping(
@@ -792,6 +799,7 @@ def search(
     # (its side is then an edge for its neighbour where the gap between them is blurred);
     # the top masks hold no dip, so on them ``blocked`` is the claimed cells
     blocked = dips.copy()
+    side_covers: dict[tuple, list] = {}  # a whole placed carton's ``side_cover``, by its pose
 
     def claim(c: Candidate) -> None:
         fp = footprints[c.template]
@@ -852,24 +860,68 @@ def search(
             return None
         if not cut:  # its outline runs along three of its sides
             q = outline_points(c, fp, hm, blocked, outline_band, seen)
-            if not outline_holds(side_cover(q, c, fp, hm, seen), OUTLINE_SIDES):
+            covers = side_cover(q, c, fp, hm, seen)
+            if not outline_holds(covers, OUTLINE_SIDES):
                 return None
+            side_covers[c.template, c.x, c.y, c.yaw] = covers  # for ``extensions``
         return c._replace(score=score)
+
+    def layer_near(t: int, z_top: float) -> int | None:
+        """Template ``t``'s searched layer whose top is nearest ``z_top``, within its band
+        (its top regions labelled), or ``None``."""
+        fp = footprints[t]
+        layers = [k for tt, k in tops if tt == t]
+        if not layers:
+            return None
+        k = min(layers, key=lambda k: abs(k * fp.height - z_top))
+        if abs(k * fp.height - z_top) > top_band(fp.height, np.hypot(fp.length, fp.width) / 2):
+            return None
+        if (t, k) not in regions:
+            regions[t, k] = ndimage.label(tops[t, k][0])[0]
+        return k
 
     def place_as(t: int, c: Candidate) -> list[Candidate | None]:
         """Template ``t`` placed on cut candidate ``c``'s part in view, along its yaw and
         across it, at ``t``'s layer nearest ``c``'s top."""
-        fp = footprints[t]
-        layers = [k for tt, k in tops if tt == t]
-        if not layers:
+        fp, k = footprints[t], layer_near(t, c.z_top)
+        if k is None:
             return []
-        k = min(layers, key=lambda k: abs(k * fp.height - c.z_top))
-        if abs(k * fp.height - c.z_top) > top_band(fp.height, np.hypot(fp.length, fp.width) / 2):
-            return []
-        if (t, k) not in regions:
-            regions[t, k] = ndimage.label(tops[t, k][0])[0]
         starts = (Candidate(t, c.x, c.y, c.yaw + a, k * fp.height, k, 0.0) for a in (0, np.pi / 2))
         return [place(start, fp, True) for start in starts]
+
+    def extensions(c: Candidate) -> list[Candidate | None]:
+        """Each other template's footprint over whole carton ``c`` and across a side of it
+        that shows no outline (``EXTEND_TOL``), placed and examined."""
+        fc = footprints[c.template]
+        # (template, turn, which of c's axes it grows along, by how much): its footprint, its
+        # length along c's length (turn 0) or across it, holds c's and matches it on the other
+        grows = []
+        for t, fp in enumerate(footprints):
+            for turn in (0, 1):
+                du = (fp.length, fp.width)[turn] / 2 - fc.length / 2
+                dv = (fp.width, fp.length)[turn] / 2 - fc.width / 2
+                for axis, grow, keep in ((0, du, dv), (1, dv, du)):
+                    if t != c.template and grow >= EXTEND_TOL and abs(keep) <= EXTEND_TOL / 2:
+                        grows.append((t, turn, axis, grow))
+        covers = side_covers.get((c.template, c.x, c.y, c.yaw))
+        if not grows or covers is None:
+            return []
+        # side_cover's order: the ends at +-length/2 (axis 0), the sides at +-width/2 (axis 1)
+        open_sides = [i for i, k in enumerate(covers) if k is not None and k[0] < OUTLINE_COVER]
+        axes = np.array([[np.cos(c.yaw), np.sin(c.yaw)], [-np.sin(c.yaw), np.cos(c.yaw)]])
+        out = []
+        for t, turn, axis, grow in grows:
+            fp, k = footprints[t], layer_near(t, c.z_top)
+            if k is None:
+                continue
+            for i in (i for i in open_sides if i // 2 == axis):
+                sign = 1.0 if i % 2 == 0 else -1.0
+                xy = np.array([c.x, c.y]) + sign * grow * axes[axis]
+                start = Candidate(
+                    t, float(xy[0]), float(xy[1]), c.yaw + turn * np.pi / 2, k * fp.height, k, 0.0
+                )
+                out.append(place(start, fp, False))
+        return out
 
     def nearer_height(a: Candidate, b: Candidate) -> bool:  # a's height fits its top better
         fa, fb = footprints[a.template], footprints[b.template]
@@ -948,13 +1000,25 @@ def search(
                 # either (its far end unseen): neither is reported; and of two that do not
                 # explain it alike, the better-scoring (their parts in view are the same: the
                 # larger footprint's area vouches for nothing more)
+                # (a template whose height is nearer the carton's top wins either way: a
+                # cut carton's part in view shows its height as plainly as a whole one's)
                 cut = c_cut or cut_by_view(r, footprints[r.template], view)
-                if cut:
+                if nearer_height(r, c):
+                    c = r
+                elif nearer_height(c, r):
+                    continue
+                elif cut:
                     ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
                     if r.score > c.score:
                         c = r
-                elif nearer_height(r, c) or (not nearer_height(c, r) and r.score > c.score):
+                elif r.score > c.score:
                     c = r
+            if not c_cut and not ambiguous:  # half of a larger template's top?
+                for r in extensions(c):
+                    if r is None or not same_carton(r, c) or clashes(r):
+                        continue
+                    if nearer_height(r, c) or (not nearer_height(c, r) and r.score > c.score):
+                        c = r
             # its candidates are spent either way; an ambiguous one is not reported (the
             # cartons beside it stay alive)
             alive &= ~overlapping(
