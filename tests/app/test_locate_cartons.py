@@ -15,6 +15,18 @@ from bagreg.io import depth_to_points
 PALLET = (-0.02, DECK_SIZE[0] + 0.03, -0.02, DECK_SIZE[1] + 0.05)
 
 
+def _located(seed: int, kind: str, sensor: str | None = None):
+    """A pallet-world scene of ``kind`` and ``locate`` on it with every template it holds, in
+    one call (as the realistic report calls it)."""
+    from bagreg.data.scenes import SceneConfig, render_scene
+
+    scene = render_scene(seed, SceneConfig(kind=kind, world="pallet"), sensor=sensor)
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    templates = list(dict.fromkeys(b.template for b in scene.bags))
+    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    return scene, res
+
+
 @pytest.mark.slow
 def test_locate_reports_each_carton_once_with_its_template():
     scene = render(21)  # a seed that chose no setting
@@ -96,12 +108,7 @@ def test_sacks_of_a_mixed_pallet_stand_on_the_cartons_deck():
     the cartons leave, the sack's own choice of plane took a layer 9 cm over the deck (its
     crowns with the cartons' rims), and its fit was rejected as sunk (stereo mixed scene
     10001, camera 1.9 m over the deck)."""
-    from bagreg.data.scenes import SceneConfig, render_scene
-
-    scene = render_scene(10001, SceneConfig(kind="mixed", world="pallet"), sensor="stereo")
-    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    templates = list(dict.fromkeys(b.template for b in scene.bags))
-    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    scene, res = _located(10001, "mixed", "stereo")
     sack = next(b for b in scene.bags if b.kind == "sack")
     T = scene.T_base_world @ sack.T_world_bag
     mine = [b for b in res.bags if b.template == sack.template]
@@ -117,12 +124,7 @@ def test_a_cartons_yaw_is_its_outlines_not_the_gaps_beside_it():
     is exact to a fraction of a degree: its small correction is kept (structured-light
     carton scene 12031, two 0.25 x 0.18 m cartons near 45 degrees, refined 2.4-2.6 degrees
     off; their outlines gave 0.0-0.1)."""
-    from bagreg.data.scenes import SceneConfig, render_scene
-
-    scene = render_scene(12031, SceneConfig(kind="cartons", world="pallet"))
-    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    templates = list(dict.fromkeys(b.template for b in scene.bags))
-    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    scene, res = _located(12031, "cartons")
     for i in (5, 10):
         T = scene.T_base_world @ scene.bags[i].T_world_bag
         b = min(res.bags, key=lambda b: np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]))
@@ -140,12 +142,7 @@ def test_a_far_stereo_cameras_cartons_are_scored_on_their_cells_noise():
     dip a stereo camera leaves between touching cartons: two cartons scored too low to be
     kept and a third beside them was lost with them (stereo carton scene 25, camera 2.8 m
     over the deck)."""
-    from bagreg.data.scenes import SceneConfig, render_scene
-
-    scene = render_scene(25, SceneConfig(kind="cartons", world="pallet"), sensor="stereo")
-    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    templates = list(dict.fromkeys(b.template for b in scene.bags))
-    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    scene, res = _located(25, "cartons", "stereo")
     from bagreg.app.templates import parse_templates
 
     for i in (2, 3, 4):  # the three it lost, each found once with its own size
@@ -163,12 +160,8 @@ def test_of_two_sizes_the_better_scoring_takes_the_carton():
     footprints' areas, a 0.30 x 0.20 footprint scoring 0.42 took a 0.25 x 0.18 carton that
     scored 0.51 as itself, and its neighbour's place (stereo mixed scene 14009)."""
     from bagreg.app.templates import parse_templates
-    from bagreg.data.scenes import SceneConfig, render_scene
 
-    scene = render_scene(14009, SceneConfig(kind="mixed", world="pallet"), sensor="stereo")
-    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    templates = list(dict.fromkeys(b.template for b in scene.bags))
-    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    scene, res = _located(14009, "mixed", "stereo")
     for i in (7, 8):
         T = scene.T_base_world @ scene.bags[i].T_world_bag
         near = [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.02]
@@ -183,12 +176,8 @@ def test_a_carton_cut_by_the_border_takes_the_template_its_height_fits():
     scene 24041, its first carton). Cut or whole, the template whose layer's height is
     nearer the carton's top wins."""
     from bagreg.app.templates import parse_templates
-    from bagreg.data.scenes import SceneConfig, render_scene
 
-    scene = render_scene(24041, SceneConfig(kind="cartons", world="pallet"))
-    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    templates = list(dict.fromkeys(b.template for b in scene.bags))
-    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    scene, res = _located(24041, "cartons")
     assert len(res.bags) == len(scene.bags) == 5
     for b in scene.bags:
         T = scene.T_base_world @ b.T_world_bag
@@ -204,12 +193,8 @@ def test_two_small_footprints_tiling_a_larger_cartons_top_are_that_carton():
     0.40 carton not (structured-light mixed scene 23048, its second package). A carton kept
     with one side that shows no outline is tried as a larger template across that side."""
     from bagreg.app.templates import parse_templates
-    from bagreg.data.scenes import SceneConfig, render_scene
 
-    scene = render_scene(23048, SceneConfig(kind="mixed", world="pallet"))
-    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    templates = list(dict.fromkeys(b.template for b in scene.bags))
-    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    scene, res = _located(23048, "mixed")
     assert len(res.bags) == len(scene.bags) == 3
     big = scene.bags[1]
     T = scene.T_base_world @ big.T_world_bag
@@ -225,12 +210,7 @@ def test_a_sacks_flat_top_is_no_support_for_the_cartons():
     found, nor the sack, which stands on the cartons' support (structured-light mixed scene
     16015). The deck, the best-scoring plane, is tried too, and the plane on which the
     search finds more cartons holds them."""
-    from bagreg.data.scenes import SceneConfig, render_scene
-
-    scene = render_scene(16015, SceneConfig(kind="mixed", world="pallet"))
-    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    templates = list(dict.fromkeys(b.template for b in scene.bags))
-    res = locate(pts[np.isfinite(pts).all(axis=1)], ",".join(templates), scene.T_base_camera)
+    scene, res = _located(16015, "mixed")
     sp = res.settings["support_plane"]
     best = max(sp["candidates_offset_score"], key=lambda c: c[1])
     assert sp["offset_camera"] == pytest.approx(best[0])
