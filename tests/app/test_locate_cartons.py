@@ -27,6 +27,17 @@ def _located(seed: int, kind: str, sensor: str | None = None):
     return scene, res
 
 
+def _one_within(scene, res, bag, reach: float, tol: float) -> None:
+    """Of the packages ``res`` reports within ``reach`` (metres, horizontally) of the scene's
+    ``bag``, there is one, with its template, and its origin lies within ``tol`` of the truth."""
+    from bagreg.app.templates import parse_templates
+
+    T = scene.T_base_world @ bag.T_world_bag
+    near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < reach]
+    assert [f.template for f in near] == [parse_templates(bag.template)[0].name]
+    assert np.linalg.norm(near[0].T_frame_bag[:3, 3] - T[:3, 3]) < tol
+
+
 @pytest.mark.slow
 def test_locate_reports_each_carton_once_with_its_template():
     scene = render(21)  # a seed that chose no setting
@@ -175,15 +186,10 @@ def test_a_carton_cut_by_the_border_takes_the_template_its_height_fits():
     reported as the 0.25 m one, its origin 5 cm under the deck (structured-light carton
     scene 24041, its first carton). Cut or whole, the template whose layer's height is
     nearer the carton's top wins."""
-    from bagreg.app.templates import parse_templates
-
     scene, res = _located(24041, "cartons")
     assert len(res.bags) == len(scene.bags) == 5
     for b in scene.bags:
-        T = scene.T_base_world @ b.T_world_bag
-        near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < 0.02]
-        assert [f.template for f in near] == [parse_templates(b.template)[0].name]
-        assert np.linalg.norm(near[0].T_frame_bag[:3, 3] - T[:3, 3]) < 0.005
+        _one_within(scene, res, b, 0.02, 0.005)
 
 
 @pytest.mark.slow
@@ -192,15 +198,9 @@ def test_two_small_footprints_tiling_a_larger_cartons_top_are_that_carton():
     top and its other three on the carton's outline: both halves were reported, the 0.60 x
     0.40 carton not (structured-light mixed scene 23048, its second package). A carton kept
     with one side that shows no outline is tried as a larger template across that side."""
-    from bagreg.app.templates import parse_templates
-
     scene, res = _located(23048, "mixed")
     assert len(res.bags) == len(scene.bags) == 3
-    big = scene.bags[1]
-    T = scene.T_base_world @ big.T_world_bag
-    near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < 0.2]
-    assert [f.template for f in near] == [parse_templates(big.template)[0].name]
-    assert np.linalg.norm(near[0].T_frame_bag[:3, 3] - T[:3, 3]) < 0.005
+    _one_within(scene, res, scene.bags[1], 0.2, 0.005)  # the 0.60 x 0.40 carton
 
 
 @pytest.mark.slow
