@@ -897,11 +897,13 @@ def search(
         # length along c's length (turn 0) or across it, holds c's and matches it on the other
         grows = []
         for t, fp in enumerate(footprints):
+            if t == c.template:
+                continue
             for turn in (0, 1):
                 du = (fp.length, fp.width)[turn] / 2 - fc.length / 2
                 dv = (fp.width, fp.length)[turn] / 2 - fc.width / 2
                 for axis, grow, keep in ((0, du, dv), (1, dv, du)):
-                    if t != c.template and grow >= EXTEND_TOL and abs(keep) <= EXTEND_TOL / 2:
+                    if grow >= EXTEND_TOL and abs(keep) <= EXTEND_TOL / 2:
                         grows.append((t, turn, axis, grow))
         covers = side_covers.get((c.template, c.x, c.y, c.yaw))
         if not grows or covers is None:
@@ -931,6 +933,9 @@ def search(
         # carton leaning 4.4 degrees raises its top's centre 16 mm: a 0.25 m one of the same
         # footprint, flat, was nearer; stereo carton scene 22048)
         return abs(a.z_top - a.resting_top(fa)) < abs(b.z_top - b.resting_top(fb))
+
+    def better(r: Candidate, c: Candidate) -> bool:  # rival r takes c's carton
+        return nearer_height(r, c) or (not nearer_height(c, r) and r.score > c.score)
 
     def same_carton(a: Candidate, b: Candidate) -> bool:  # either's centre inside the other
         def inside(p: Candidate, q: Candidate) -> bool:
@@ -996,28 +1001,20 @@ def search(
                         r = got
                 if r is None:
                     continue
-                # cut by the frame's border, a carton whose part in view two sizes explain is
-                # either (its far end unseen): neither is reported; and of two that do not
-                # explain it alike, the better-scoring (their parts in view are the same: the
+                # the template whose height is nearer the carton's top wins, cut or whole (a
+                # cut carton's part in view shows its height as plainly as a whole one's);
+                # else, cut by the frame's border, a carton whose part in view two sizes
+                # explain alike is either (its far end unseen): neither is reported; and of
+                # two that do not, the better-scoring (their parts in view are the same: the
                 # larger footprint's area vouches for nothing more)
-                # (a template whose height is nearer the carton's top wins either way: a
-                # cut carton's part in view shows its height as plainly as a whole one's)
                 cut = c_cut or cut_by_view(r, footprints[r.template], view)
-                if nearer_height(r, c):
-                    c = r
-                elif nearer_height(c, r):
-                    continue
-                elif cut:
+                if cut and not nearer_height(r, c) and not nearer_height(c, r):
                     ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
-                    if r.score > c.score:
-                        c = r
-                elif r.score > c.score:
+                if better(r, c):
                     c = r
             if not c_cut and not ambiguous:  # half of a larger template's top?
                 for r in extensions(c):
-                    if r is None or not same_carton(r, c) or clashes(r):
-                        continue
-                    if nearer_height(r, c) or (not nearer_height(c, r) and r.score > c.score):
+                    if r is not None and same_carton(r, c) and not clashes(r) and better(r, c):
                         c = r
             # its candidates are spent either way; an ambiguous one is not reported (the
             # cartons beside it stay alive)
