@@ -561,3 +561,23 @@ def test_touching_sacks_in_two_rows_are_split_along_their_seams():
         owners = sorted(np.bincount(owner[m], minlength=5).argmax() for m in masks)
         assert owners == list(range(5))
     assert len(split_touching(one, up, 0.0, area, 0.09, 1.5, 0)) == 1  # one sack stays whole
+
+
+@pytest.mark.slow
+def test_sacks_seen_from_far_rest_on_the_deck_not_the_floor():
+    """A stereo camera 2.8 m over the floor, five 0.10 m sacks hiding most of a deck 0.10 m
+    above it (realistic sack scene 24006): the deck is only a lesser peak of the heights in
+    10 mm of noise, and the floor scored as the support with the deck's own points for sack
+    tops, so the sacks were fitted free of it, 7-15 mm high. The support is the deck, at its
+    height to a few millimetres (the frame's own depth bias included), and the sacks rest on
+    it."""
+    scene = render_scene(24006, SceneConfig(kind="sacks", world="pallet"), sensor="stereo")
+    res = locate(_cloud(scene), scene.bags[0].template, scene.T_base_camera)
+    T_world_camera = np.linalg.inv(scene.T_base_world) @ scene.T_base_camera
+    deck_offset = T_world_camera[2, 3]  # the camera's height over the deck (world z = 0)
+    assert res.settings["support_plane"]["offset_camera"] == pytest.approx(deck_offset, abs=0.005)
+    truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
+    assert len(res.bags) >= 4
+    for b in res.bags:
+        t = min(truths, key=lambda t: np.linalg.norm(t[:3, 3] - b.T_frame_bag[:3, 3]))
+        assert abs(b.T_frame_bag[2, 3] - t[2, 3]) < 0.008  # base z: up

@@ -88,7 +88,7 @@ def test_a_deck_hidden_by_sacks_is_a_lesser_peak_of_the_heights(rng):
     pts = np.concatenate([floor, crowns, sides, _layer(rng, 150, 2.79, 0.009)])
     assert min(abs(d - 2.79) for _, d in parallel_planes(pts)) > 0.02  # no plane there
     sp = choose_support(pts, [0.10])
-    assert sp.offset == pytest.approx(2.79, abs=0.015)  # the sides pull the peak ~9 mm up
+    assert sp.offset == pytest.approx(2.79, abs=0.005)  # the sides pulled the peak ~9 mm up
     assert sp.score >= 0.02
 
 

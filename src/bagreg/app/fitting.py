@@ -53,6 +53,8 @@ class FitContext:
     #: the template's footprint area (m^2) and height (m), for splitting instances
     footprint: float
     height: float
+    #: the depth noise measured on the support plane (metres; 0: not measured)
+    depth_noise: float = 0.0
 
 
 class BagJob(NamedTuple):
@@ -176,7 +178,7 @@ def final_pose(ctx: FitContext, part: Part) -> FinalPose:
     origin = -T[:3, :3].T @ T[:3, 3]  # the bag frame's origin, camera frame
     if ctx.cfg.rest_on_support and abs(plane.signed_distance(origin)) < 0.3 * shape.height:
         support = (plane.normal, plane.offset)  # bottom layer: on the pallet
-    sf = fit_sack(sub, T, shape, support=support)
+    sf = fit_sack(sub, T, shape, support=support, depth_noise=ctx.depth_noise)
     deformed = sf.deformation().apply(shape, tmpl.points)
     return FinalPose(sf.T_bag_obs, sf.fill, deformed, cKDTree(deformed))
 

@@ -152,6 +152,7 @@ def _context(
     seg: SceneSegmentation,  # with a support plane
     voxel: float,
     warnings: list[str],
+    depth_noise: float = 0.0,
 ) -> FitContext:
     """What the fits of this frame share: the instances' full-resolution points, the free
     space seen (directions about a voxel wide at the scene's typical depth), the prepared
@@ -170,6 +171,7 @@ def _context(
         initial=_initial_method(cfg, warnings),
         footprint=footprint_area(tmpl.points[:, :2]),
         height=float(np.ptp(tmpl.points[:, 2])),
+        depth_noise=depth_noise,
     )
 
 
@@ -316,7 +318,8 @@ def locate(
     if seg.plane is None:
         raise BagregError("locate needs the support plane (pallet/conveyor); it is disabled")
     t1 = time.perf_counter()
-    ctx = _context(cfg, template, tmpl, sample, seg, preprocess_cfg.voxel.size, warnings)
+    noise = settings.get("depth_noise_m", 0.0)
+    ctx = _context(cfg, template, tmpl, sample, seg, preprocess_cfg.voxel.size, warnings, noise)
     t_inst = time.perf_counter()
     fits = _fit_on_threads(ctx)
     rejected = [f for f in fits.finals if isinstance(f, Rejected)]

@@ -155,6 +155,7 @@ def fit_sack(
     rim: float = 0.97,
     support: tuple[np.ndarray, float] | None = None,
     support_sigma: float = 0.002,
+    depth_noise: float = 0.0,
 ) -> SackFit:
     """Refines ``T_bag_obs`` for observed top-surface points ``obs`` ``(N, 3)`` of one sack,
     with its fill, sag and twist, starting from a rigid fit (ICP) that is already close.
@@ -174,6 +175,14 @@ def fit_sack(
     which keep their weight where troughs lose it, raised the fitted fill by ~0.07 and put
     the seam plane 5-10 mm low.
 
+    ``depth_noise`` is the sensor's noise (metres, a standard deviation per point: the one
+    measured on the support plane). A dent is told from noise by the mean residual of a
+    point's ``neighbours``, whose own noise is ``depth_noise / sqrt(neighbours)``; the dent
+    scale is never below that. (A stereo camera 2-3 m up has 7-10 mm of noise: the local
+    mean of a smooth crown then swings by 2 mm, and at a fixed 0.5 mm scale half the crown
+    counted as dents, the fit hugging the noise's upper side. Scaled, the stereo sacks of
+    used series 22000 within 5 mm and 2 deg went from 55% to 75%: docs/bags.md, step 4.)
+
     On 30 synthetic scenes (all deformations, `benchmarks/bags/diagnose.py`) the bags within
     5 mm and 2 deg went from 69% with Huber weights on both sides to 91%; with dents alone,
     from 73% to 99%.
@@ -185,6 +194,7 @@ def fit_sack(
     lo, hi = np.array([0.7, -0.05, -0.1]), np.array([1.15, 0.05, 0.1])
     _, nbrs = cKDTree(obs).query(obs, min(neighbours, len(obs)))
     nbrs = nbrs.reshape(len(obs), -1)
+    dent_scale = max(dent_scale, depth_noise / np.sqrt(nbrs.shape[1]))
     used = 0
     for it in range(iterations):
         b = obs @ T[:3, :3].T + T[:3, 3]

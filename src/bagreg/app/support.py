@@ -220,7 +220,7 @@ def plane_spread(points: np.ndarray, normal: np.ndarray, offset: float) -> float
     """The spread (metres) of a plane's own points among the points ``(N, 3)`` within
     ``3 * PLANE_DISTANCE`` of it: the standard deviation of a normal distribution fitted to
     their distances, together with a uniform one for what lies near the plane but is not of
-    it (expectation-maximisation). What a deck's band also holds (the lowest centimetres of
+    it (``_plane_mixture``). What a deck's band also holds (the lowest centimetres of
     the cartons' sides, the wood under its boards) widens ``plane_noise``'s median absolute
     deviation several times over: seen from 0.8 m, a deck between touching cartons spread
     14 mm by it and 1.2 mm by this, against the floor's 1.5 mm. ``plane_noise``'s value when
@@ -231,18 +231,26 @@ def plane_spread(points: np.ndarray, normal: np.ndarray, offset: float) -> float
     mad = _mad_sigma(r)
     if mad <= 0.0:
         return mad
+    fit = _plane_mixture(r, mad)
+    return fit[0] if fit is not None and abs(fit[1]) <= PLANE_DISTANCE else mad
+
+
+def _plane_mixture(r: np.ndarray, sigma: float) -> tuple[float, float] | None:
+    """``(sigma, mean)`` of the normal part of a normal plus uniform mixture fitted to the
+    distances ``r`` (all within ``3 * PLANE_DISTANCE``) by expectation-maximisation from
+    ``sigma``; ``None`` where the normal part holds under ``SPREAD_MIN_SHARE`` of them."""
     half = 3 * PLANE_DISTANCE
-    sigma, mean, share = mad, 0.0, 0.5
+    mean, share = 0.0, 0.5
     for _ in range(50):
         g = share * np.exp(-0.5 * ((r - mean) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
         w = g / (g + (1.0 - share) / (2 * half))
         share = float(w.mean())
         if share < SPREAD_MIN_SHARE:
-            return mad
+            return None
         mean = float(w @ r / w.sum())
         # not below a quarter of the 1 mm depth steps' own spread
         sigma = max(float(np.sqrt(w @ (r - mean) ** 2 / w.sum())), 0.00025)
-    return sigma if abs(mean) <= PLANE_DISTANCE else mad
+    return sigma, mean
 
 
 def _stands_out(counts: np.ndarray, p: int, w: int) -> bool:
@@ -366,6 +374,67 @@ def _under_sides(
     return j
 
 
+def _deck_in_noise(
+    points: np.ndarray,
+    sub: np.ndarray,
+    farthest: tuple[np.ndarray, float],
+    score: float,
+    heights: list[float],
+    low: float,
+    flattest: float,
+    seed: int,
+) -> SupportPlane | None:
+    """A deck nearer the camera than the ``farthest`` plane in view (chosen with ``score``),
+    where the deck is no plane of the histogram: the best-scoring of the 1 cm bins' lesser
+    peaks nearer than it that is flat and scores better, its offset refined
+    (``_refined_offset``); ``None`` where there is none.
+
+    A stereo camera 2.6 m or more over a pallet whose deck the sacks mostly hide sees the
+    deck as a lesser peak only (1-2% of the points in noise of 9-12 mm), and the floor around
+    the pallet, the deck's height under it, scores as the support with the deck's own points
+    for sack tops (realistic sack scenes 21015, 21027, 22010, 22025, 22027, 23016 and 24006:
+    the floor was chosen, the lesser peak at the deck scored 1.4-6.6 times as much)."""
+    found = []
+    for n, d in parallel_planes(points, seed, weak=True):
+        if d >= farthest[1] - PLANE_DISTANCE:
+            continue
+        if plane_spread(sub, n, d) > FLAT_RATIO * flattest + FLAT_SLACK:
+            continue
+        found.append((_support_score(sub, n, d, heights, low), n, d))
+    if not found or max(found, key=lambda f: f[0])[0] <= score:
+        return None
+    sc, n, d = max(found, key=lambda f: f[0])
+    return SupportPlane(n, _refined_offset(sub, n, d, flattest), sc, [(f[2], f[0]) for f in found])
+
+
+def _refined_offset(points: np.ndarray, normal: np.ndarray, offset: float, noise: float) -> float:
+    """The offset of a deck under sacks, refined from a histogram peak's (only within its
+    1 cm bin) on the heights of ``points`` within ``3 * PLANE_DISTANCE`` of it: their
+    histogram (2 mm bins) fitted, by least squares over the deck's height, as the deck's
+    points (a normal of the sensor's ``noise`` at that height), the sacks' sides rising from
+    it (a step there, blurred by the same noise: a uniform part would take them for the
+    deck's, and with a stereo camera's 10 mm of noise put the deck 5-10 mm high) and a
+    constant. ``offset`` where fewer than 100 points lie there."""
+    from scipy.special import ndtr
+
+    r = _near(points, normal, offset)
+    if len(r) < 100:
+        return offset
+    sigma = max(noise, 0.001)
+    edges = np.arange(-3 * PLANE_DISTANCE, 3 * PLANE_DISTANCE + 1e-9, 0.002)
+    counts, _ = np.histogram(r, edges)
+    h = 0.5 * (edges[:-1] + edges[1:])
+    best, at = np.inf, 0.0
+    for m in np.arange(-PLANE_DISTANCE, PLANE_DISTANCE + 1e-9, 0.0005):
+        z = (h - m) / sigma
+        A = np.stack([np.exp(-0.5 * z**2), ndtr(z), np.ones_like(z)], axis=1)
+        coef, *_ = np.linalg.lstsq(A, counts, rcond=None)
+        err = float(np.sum((A @ coef - counts) ** 2))
+        if coef[0] > 0 and err < best:
+            best, at = err, float(m)
+    return offset - at
+
+
 def choose_support(
     points: np.ndarray,
     heights: list[float],
@@ -436,7 +505,9 @@ def choose_support(
         if wscores and max(wscores) >= MIN_SUPPORT_SCORE and max(wscores) > best:
             k = int(np.argmax(wscores))
             extra = [(d, s) for (_, d), s in zip(weak, wscores, strict=True)]
-            return SupportPlane(*weak[k], wscores[k], sorted(cands + extra))
+            n, d = weak[k]
+            d = _refined_offset(sub, n, d, flattest)
+            return SupportPlane(n, d, wscores[k], sorted(cands + extra))
     if best <= 0.0:  # nothing at a template's height: the highest flat plane with points above
         above = [
             float((sub @ n + d > 2 * PLANE_DISTANCE).mean()) if scores[k] >= 0 else 0.0
@@ -449,6 +520,10 @@ def choose_support(
         j = next(k for k, s in enumerate(scores) if s >= TIE_FRACTION * best)
         if low < 1.0:
             j = _under_sides(sub, planes, scores, j, SIDES_REACH * max(heights))
+    if not flat_tops and j == len(planes) - 1 and scores[j] >= 0.0:
+        deck = _deck_in_noise(points, sub, planes[j], scores[j], heights, low, flattest, seed)
+        if deck is not None:
+            return deck._replace(candidates=sorted(cands + deck.candidates))
     rivals: list[SupportPlane] = []
 
     def apart(k: int) -> bool:  # plane k is neither the chosen one nor a rival already
@@ -470,4 +545,6 @@ def choose_support(
         if scores[k] < 0.0 and raw[k] > max(scores[j], 0.0) and apart(k):
             rivals.append(SupportPlane(*planes[k], raw[k], cands))
     n, d = planes[j]
+    if not flat_tops:  # a sack's seam plane is held on it: its height matters to the mm
+        d = _refined_offset(sub, n, d, flattest)
     return SupportPlane(n, d, max(scores[j], 0.0), cands, rivals=tuple(rivals))
