@@ -194,3 +194,32 @@ def test_bag_benchmark_records_a_template_locate_refuses():
         if b.visible_points >= 0.5 * b.footprint_pixels
     ]
     assert bins[bm._distance_bin(float(np.median(near)))][0] > 0
+
+
+@pytest.mark.slow
+def test_sensor_ablation_renders_the_same_scenes_with_one_effect_off(capsys):
+    """benchmarks/bags/sensor_ablation.py: one row per effect, over the same scenes (the same
+    visible packages); the noise off, the position error is smaller; an unknown effect
+    is refused with exit 2, naming the valid ones."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).parents[2] / "benchmarks" / "bags"
+    sys.path.insert(0, str(here))
+    try:
+        spec = importlib.util.spec_from_file_location(
+            "sensor_ablation", here / "sensor_ablation.py"
+        )
+        ab = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(ab)
+        rows = ab.ablate("stereo", "sacks", 2, 0, ["full", "nonoise"])
+    finally:
+        sys.path.remove(str(here))
+    assert [e for e, _ in rows] == ["full", "nonoise"]
+    full, quiet = rows[0][1], rows[1][1]
+    assert full["visible_bags"] == quiet["visible_bags"] > 0
+    assert quiet["position_mm_median"] < full["position_mm_median"]  # 1.5 against 2.9 mm
+    assert len(ab.table(rows)) == 4
+    assert ab.main(["--effects", "full,bogus"]) == 2
+    assert "unknown effect(s) ['bogus']" in capsys.readouterr().err
