@@ -263,13 +263,20 @@ def _stands_out(counts: np.ndarray, p: int, w: int) -> bool:
     return len(beside) == 0 or inner >= PLANE_CONTRAST * beside.mean()
 
 
-def parallel_planes(
-    points: np.ndarray, seed: int = 0, weak: bool = False
-) -> list[tuple[np.ndarray, float]]:
+Planes = list[tuple[np.ndarray, float]]
+
+
+def parallel_planes(points: np.ndarray, seed: int = 0, weak: bool = False) -> Planes:
     """``(normal, offset)`` of each plane parallel to the dominant one holding at least
     ``MIN_PLANE_FRACTION`` of ``points`` ``(N, 3)`` (camera frame), nearest the camera first.
     ``weak``: instead, the 1 cm bins' lesser peaks (``WEAK_PLANE_FRACTION``) apart from those
-    planes, on the dominant plane's normal (``choose_support``'s last resort for sacks)."""
+    planes, on the dominant plane's normal (``choose_support``'s last resorts for sacks)."""
+    planes, lesser = planes_and_lesser_peaks(points, seed)
+    return lesser if weak else planes
+
+
+def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, Planes]:
+    """``parallel_planes`` and its ``weak`` peaks, from one dominant plane and histogram."""
     stride = max(1, len(points) // PLANE_POINTS)
     sub = points[::stride]
     dom = segment_plane(sub, PLANE_DISTANCE, 300, seed, score_points=4000)
@@ -301,13 +308,13 @@ def parallel_planes(
         peaks = sorted(
             list(peaks) + [p for p in wide if np.abs(np.asarray(peaks) - p).min(initial=99) > w]
         )
-    if weak:  # the 1 cm bins' lesser peaks, apart from the planes', on the dominant normal
-        apart = [
-            p
-            for p in peaks_of(counts, WEAK_PLANE_FRACTION)
-            if np.abs(np.asarray(peaks) - p).min(initial=99) > max(w, 1)
-        ]
-        return [(dom.normal, float(dom.offset - _peak_centre(counts, p, lo))) for p in apart]
+    # the 1 cm bins' lesser peaks, apart from the planes', on the dominant normal
+    apart = [
+        p
+        for p in peaks_of(counts, WEAK_PLANE_FRACTION)
+        if np.abs(np.asarray(peaks) - p).min(initial=99) > max(w, 1)
+    ]
+    lesser = [(dom.normal, float(dom.offset - _peak_centre(counts, p, lo))) for p in apart]
     planes = []
     for p in peaks:
         centre = centre_of(p)
@@ -316,7 +323,7 @@ def parallel_planes(
         if n @ dom.normal < 0.95:  # a band of a slope, not a plane parallel to the dominant
             n, d = dom.normal, float(dom.offset - centre)
         planes.append((n, float(d)))
-    return sorted(planes, key=lambda nd: nd[1])
+    return sorted(planes, key=lambda nd: nd[1]), lesser
 
 
 def _peak_centre(counts: np.ndarray, p: int, lo: float) -> float:
@@ -375,19 +382,19 @@ def _under_sides(
 
 
 def _deck_in_noise(
-    points: np.ndarray,
     sub: np.ndarray,
+    lesser: Planes,
     farthest: tuple[np.ndarray, float],
     score: float,
     heights: list[float],
     low: float,
     flattest: float,
-    seed: int,
 ) -> SupportPlane | None:
     """A deck nearer the camera than the ``farthest`` plane in view (chosen with ``score``),
     where the deck is no plane of the histogram: the best-scoring of the 1 cm bins' lesser
-    peaks nearer than it that is flat and scores better, its offset refined
-    (``_refined_offset``); ``None`` where there is none.
+    peaks (``lesser``) nearer than it that is flat and scores better, its offset refined
+    (``_refined_offset``); ``None`` where there is none. ``sub``: the frame's subsample the
+    planes were scored on.
 
     A stereo camera 2.6 m or more over a pallet whose deck the sacks mostly hide sees the
     deck as a lesser peak only (1-2% of the points in noise of 9-12 mm), and the floor around
@@ -395,7 +402,7 @@ def _deck_in_noise(
     for sack tops (realistic sack scenes 21015, 21027, 22010, 22025, 22027, 23016 and 24006:
     the floor was chosen, the lesser peak at the deck scored 1.4-6.6 times as much)."""
     found = []
-    for n, d in parallel_planes(points, seed, weak=True):
+    for n, d in lesser:
         if d >= farthest[1] - PLANE_DISTANCE:
             continue
         if plane_spread(sub, n, d) > FLAT_RATIO * flattest + FLAT_SLACK:
@@ -452,7 +459,7 @@ def choose_support(
 
     ``low``: the tops' points stand between ``low`` times each height and the height (a
     sack's crown: ``SACK_TOP_LOW``); 1 where a template's top is at its height."""
-    planes = parallel_planes(points, seed)
+    planes, lesser = planes_and_lesser_peaks(points, seed)
     if not planes:
         raise BagregError(
             "the frame shows no plane to stand on (no flat surface holds 1% of its points): "
@@ -500,12 +507,11 @@ def choose_support(
         # is no peak of the planes' histograms (the sacks' sides fill the bins up to it),
         # only a lesser peak of the 1 cm bins: where none of the planes holds any sack,
         # the best-scoring of those lesser peaks does, if it scores as a support
-        weak = parallel_planes(points, seed, weak=True)
-        wscores = [_support_score(sub, n, d, heights, low) for n, d in weak]
+        wscores = [_support_score(sub, n, d, heights, low) for n, d in lesser]
         if wscores and max(wscores) >= MIN_SUPPORT_SCORE and max(wscores) > best:
             k = int(np.argmax(wscores))
-            extra = [(d, s) for (_, d), s in zip(weak, wscores, strict=True)]
-            n, d = weak[k]
+            extra = [(d, s) for (_, d), s in zip(lesser, wscores, strict=True)]
+            n, d = lesser[k]
             d = _refined_offset(sub, n, d, flattest)
             return SupportPlane(n, d, wscores[k], sorted(cands + extra))
     if best <= 0.0:  # nothing at a template's height: the highest flat plane with points above
@@ -521,7 +527,7 @@ def choose_support(
         if low < 1.0:
             j = _under_sides(sub, planes, scores, j, SIDES_REACH * max(heights))
     if not flat_tops and j == len(planes) - 1 and scores[j] >= 0.0:
-        deck = _deck_in_noise(points, sub, planes[j], scores[j], heights, low, flattest, seed)
+        deck = _deck_in_noise(sub, lesser, planes[j], scores[j], heights, low, flattest)
         if deck is not None:
             return deck._replace(candidates=sorted(cands + deck.candidates))
     rivals: list[SupportPlane] = []
