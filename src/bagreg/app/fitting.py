@@ -53,8 +53,8 @@ class FitContext:
     #: the template's footprint area (m^2) and height (m), for splitting instances
     footprint: float
     height: float
-    #: the depth noise measured on the support plane (metres; 0: not measured)
-    depth_noise: float = 0.0
+    #: the depth noise measured on the support plane (metres; the sack fit's dent scale)
+    depth_noise: float
 
 
 class BagJob(NamedTuple):

@@ -152,7 +152,7 @@ def _context(
     seg: SceneSegmentation,  # with a support plane
     voxel: float,
     warnings: list[str],
-    depth_noise: float = 0.0,
+    depth_noise: float,
 ) -> FitContext:
     """What the fits of this frame share: the instances' full-resolution points, the free
     space seen (directions about a voxel wide at the scene's typical depth), the prepared
@@ -318,7 +318,7 @@ def locate(
     if seg.plane is None:
         raise BagregError("locate needs the support plane (pallet/conveyor); it is disabled")
     t1 = time.perf_counter()
-    noise = settings.get("depth_noise_m", 0.0)
+    noise = settings["depth_noise_m"]  # seg.plane is set: _noise_settings measured it
     ctx = _context(cfg, template, tmpl, sample, seg, preprocess_cfg.voxel.size, warnings, noise)
     t_inst = time.perf_counter()
     fits = _fit_on_threads(ctx)

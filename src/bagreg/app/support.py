@@ -409,9 +409,11 @@ def _deck_in_noise(
         if plane_spread(sub, n, d) > FLAT_RATIO * flattest + FLAT_SLACK:
             continue
         found.append((_support_score(sub, n, d, heights, low), n, d))
-    if not found or max(found, key=lambda f: f[0])[0] <= score:
+    if not found:
         return None
     sc, n, d = max(found, key=lambda f: f[0])
+    if sc <= score:
+        return None
     return SupportPlane(n, _refined_offset(sub, n, d, flattest), sc, [(f[2], f[0]) for f in found])
 
 
