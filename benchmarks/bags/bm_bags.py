@@ -51,6 +51,9 @@ SCENE_DEFAULTS = {"kind": "sacks", "sensor": "structured_light", "world": "plane
 VISIBLE = 0.5  # a bag counts as visible when at least this fraction of it is in view
 #: the camera-to-package distances (metres) the visible packages are counted by
 DISTANCE_BINS = (1.4, 2.0, 2.6)
+#: with ``floor_reference``: the std of the error of the floor height a cell measured at
+#: calibration (drawn once per scene, as if each were a cell of its own)
+FLOOR_CALIBRATION_STD = 0.001
 MATCH_M = 0.05
 CSV_HEADER = (
     "seed,truth_id,layer,visible,matched,position_mm,rotation_deg,vertical_mm,confidence,coverage,"
@@ -97,7 +100,12 @@ def run(
     kind: str = "sacks",
     sensor: str = "structured_light",
     world: str = "",
+    floor_reference: bool = False,
 ) -> dict:
+    """The accuracy row of ``method`` on ``scenes`` scenes from ``first_seed``.
+    ``floor_reference``: ``locate`` is given the floor's height in the base frame, as a
+    calibrated cell knows it (``LocateConfig.floor_z``; the scene's own, off by a draw of
+    ``FLOOR_CALIBRATION_STD``), and removes each frame's depth offset on it."""
     from bagreg.app.demo import measure
     from bagreg.app.locate import LocateConfig, locate
     from bagreg.data.scenes import SceneConfig, render_scene
@@ -132,13 +140,17 @@ def run(
         names = [_template_name(t) for t in templates]
         hit, within = set(), set()
         rejected_near: dict[int, list] = {}  # truth id -> the rejected fits of its template
+        floor_z = None
+        if floor_reference:
+            calibration = np.random.default_rng([20261221, seed])
+            floor_z = scene.floor_z + calibration.normal(0.0, FLOOR_CALIBRATION_STD)
         t = time.perf_counter()
         try:
             res = locate(
                 cloud,
                 ",".join(templates),
                 scene.T_base_camera,
-                LocateConfig(method=method, split=split),
+                LocateConfig(method=method, split=split, floor_z=floor_z),
             )
         except BagregError as e:
             errors.append((seed, ",".join(templates), str(e)))

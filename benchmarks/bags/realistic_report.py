@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bags/realistic_report.py [--scenes 60,60,60] [--first-seed 0]
                                                          [--sensor stereo] [--jobs 2]
+                                                         [--floor-reference]
                                                          [--out benchmarks/bags/results_realistic]
 
 Runs ``bm_bags.run`` (ICP, the default ``locate``) on the pallet world for each kind, with the
@@ -9,7 +10,10 @@ given sensor, and writes one ``<kind>_<seeds>.json`` per kind plus ``report_<see
 three rows and their union (every visible package counted once), and the recall and "within"
 by the camera's distance to the package (``bm_bags.DISTANCE_BINS``). Seeds 0 and up are the
 development scenes (the thresholds of issue #15's carton and support-plane work were looked at
-on seeds 0-19 of each kind); ``--first-seed 1000`` gives held-out ones.
+on seeds 0-19 of each kind); ``--first-seed 1000`` gives held-out ones. ``--floor-reference``:
+``locate`` knows the floor's height in the base frame, as a calibrated cell does
+(``LocateConfig.floor_z``, off by ``bm_bags.FLOOR_CALIBRATION_STD``), and removes each frame's
+depth offset on it; its files are tagged ``_floor``.
 """
 
 from __future__ import annotations
@@ -26,13 +30,13 @@ sys.path.insert(0, str(Path(__file__).parent))
 KINDS = ("sacks", "cartons", "mixed")
 
 
-def _one(kind: str, scenes: int, first: int, sensor: str) -> dict:
+def _one(kind: str, scenes: int, first: int, sensor: str, floor_reference: bool) -> dict:
     import torch
 
     torch.set_num_threads(1)
     import bm_bags
 
-    row = bm_bags.run("icp", scenes, True, first, kind, sensor, "pallet")
+    row = bm_bags.run("icp", scenes, True, first, kind, sensor, "pallet", floor_reference)
     row.pop("per_bag", None)
     return row
 
@@ -81,6 +85,11 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--sensor", default="stereo")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument(
+        "--floor-reference",
+        action="store_true",
+        help="give locate the floor's calibrated height (floor_z): the depth offset removed",
+    )
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results_realistic")
     args = ap.parse_args()
     from bagreg.provenance import git_revision
@@ -89,20 +98,27 @@ def main() -> None:
     stamp = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_revision()}
     with ProcessPoolExecutor(args.jobs) as pool:
         futs = [
-            pool.submit(_one, k, n, args.first_seed, args.sensor)
+            pool.submit(_one, k, n, args.first_seed, args.sensor, args.floor_reference)
             for k, n in zip(KINDS, counts, strict=True)
         ]
         rows = [f.result() for f in futs]
     args.out.mkdir(parents=True, exist_ok=True)
-    tag = f"{args.sensor}_{args.first_seed}"
+    tag = f"{args.sensor}_{args.first_seed}" + ("_floor" if args.floor_reference else "")
     for r in rows:
         (args.out / f"{r['kind']}_{tag}.json").write_text(json.dumps({**r, **stamp}, indent=2))
     u = _union(rows)
     lines = [
-        f"# Realistic scenes: {args.sensor} sensor, pallet world, seeds from {args.first_seed}",
+        f"# Realistic scenes: {args.sensor} sensor, pallet world, seeds from {args.first_seed}"
+        + (", floor reference" if args.floor_reference else ""),
         "",
         f"{stamp['date']}, git {stamp['git']}, {args.jobs} processes at once (times inflated by "
-        "the sharing). ICP, default `locate`; each scene's templates in one call.",
+        "the sharing). ICP, default `locate`; each scene's templates in one call."
+        + (
+            " `locate` given the floor's height in the base frame (`floor_z`, off by a 1 mm "
+            "std calibration error): each frame's depth offset removed on it."
+            if args.floor_reference
+            else ""
+        ),
         "",
         "| scenes | visible | recall | precision | confidently wrong | pos. median / p95 (mm) "
         "| rot. median / p95 (deg) | within 5 mm & 2 deg (of visible) | misses | ms/scene |",

@@ -437,6 +437,13 @@ def locate_cmd(
             "with --hand-eye (else the camera's): only its points are candidates."
         ),
     ] = None,
+    floor_z: Annotated[
+        float | None,
+        typer.Option(
+            help="The floor's height in the base frame, metres (measured at calibration; "
+            "needs --hand-eye): each frame's depth offset is measured on the floor and removed."
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     out: Annotated[
         Path | None,
@@ -494,6 +501,7 @@ def locate_cmd(
             ("weights", None if weights is None else str(weights), None),
             ("tool_yaw_deg", tool_yaw, 0.0),
             ("roi", None if roi is None else parse_roi(roi).as_list(), None),
+            ("floor_z", floor_z, None),
         )
         if v != default  # given on the command line: over the file's
     }

@@ -92,6 +92,11 @@ class LocateConfig:
     #: region of interest ``(xmin, xmax, ymin, ymax[, zmin, zmax])``, metres, in the result's
     #: frame (the base frame with a hand-eye): only its points are candidates (``app.mixed``)
     roi: tuple[float, ...] | None = None
+    #: the floor's height in the base frame (metres, its z axis up), measured once when the
+    #: cell is calibrated: each frame's depth offset is measured on the floor beside the pallet
+    #: and removed before anything else (``app.depth_bias``); it needs the hand-eye. None: the
+    #: frame is used as the camera gave it
+    floor_z: float | None = None
 
 
 def _merged(base: dict, over: dict) -> dict:

@@ -289,6 +289,10 @@ def locate(
 
     specs = parse_templates(template)
     _check_sizes(points, specs)
+    if cfg.floor_z is not None:
+        return _located_without_depth_bias(
+            points, template, T_base_camera, cfg, preprocess_cfg, support
+        )
     if len(specs) > 1 or specs[0].kind == "box" or cfg.roi is not None:
         from bagreg.app.mixed import locate_packages  # cartons, mixed pallets, an ROI
         from bagreg.app.support import Roi
@@ -350,6 +354,33 @@ def locate(
     timing["register"] = (t2 - t1) * 1000.0
     timing["total"] = (time.perf_counter() - t0) * 1000.0
     return LocateResult(frame, bags, rejected, timing, warnings, settings)
+
+
+def _located_without_depth_bias(
+    points: np.ndarray,
+    template: str,
+    T_base_camera: np.ndarray | None,
+    cfg: LocateConfig,
+    preprocess_cfg: PreprocessConfig | None,
+    support: tuple[np.ndarray, float] | None,
+) -> LocateResult:
+    """``locate`` on the frame with its depth offset, measured on the floor at
+    ``cfg.floor_z``, removed (``app.depth_bias``); the measurement in the settings."""
+    from dataclasses import replace
+
+    from bagreg.app.depth_bias import corrected_frame
+
+    t0 = time.perf_counter()
+    pts = np.asarray(points, np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise BagregError(f"expected an (N, 3) cloud, got shape {pts.shape}")
+    pts, bias, warnings = corrected_frame(pts, T_base_camera, float(cfg.floor_z))
+    ms = (time.perf_counter() - t0) * 1000.0
+    res = locate(pts, template, T_base_camera, replace(cfg, floor_z=None), preprocess_cfg, support)
+    timing = {"depth_bias": ms, **res.timing_ms}
+    timing["total"] = timing.get("total", 0.0) + ms
+    settings = {**(res.settings or {}), "depth_bias": bias.as_dict(float(cfg.floor_z))}
+    return res._replace(timing_ms=timing, warnings=warnings + res.warnings, settings=settings)
 
 
 def _check_sizes(points: np.ndarray, specs: list) -> None:

@@ -187,6 +187,14 @@ class Scene(NamedTuple):
     kind: str = "sacks"
     sensor: str = "structured_light"
     world: str = "plane"
+    #: the floor's height in the world frame (the one plane's, 0, in the plane world): what a
+    #: cell measures once at calibration (``LocateConfig.floor_z``, in the base frame)
+    floor_z_world: float = 0.0
+
+    @property
+    def floor_z(self) -> float:
+        """The floor's height in the base frame (its z axis is the world's)."""
+        return float((self.T_base_world @ np.array([0.0, 0.0, self.floor_z_world, 1.0]))[2])
 
     @property
     def T_base_camera(self) -> np.ndarray:
@@ -424,9 +432,10 @@ def _sacks_on(cfg, rng, name, shape, x_range, y_range, across: bool) -> list[_Pa
 
 def _render_pallet_world(
     cfg: SceneConfig, camera: CameraModel, rng: np.random.Generator
-) -> tuple[RenderedView, np.ndarray, list[BagTruth]]:
+) -> tuple[RenderedView, np.ndarray, list[BagTruth], float]:
     """Cartons and/or sacks on a pallet that stands on a floor, with clutter beside it
-    (``cfg.world == "pallet"``), or on one infinite plane (``"plane"``)."""
+    (``cfg.world == "pallet"``), or on one infinite plane (``"plane"``); the view, the camera's
+    pose, the packages and the floor's height (world frame)."""
     K = camera.intrinsics()
     pallet_world = cfg.resolved_world == "pallet"
     deck = rng.uniform(*cfg.deck_height) if pallet_world else 0.0
@@ -503,7 +512,7 @@ def _render_pallet_world(
         for s in wrap_solids(bounds, rng):
             draw_solid(wrap, K, T_camera_world, s)
     view = RenderedView(canvas.depth, canvas.normal_cos, canvas.material, wrap.depth)
-    return view, T_world_camera, _count_visible(bags, canvas.label)
+    return view, T_world_camera, _count_visible(bags, canvas.label), -deck
 
 
 def render_scene(
@@ -527,16 +536,25 @@ def render_scene(
     if cfg.kind == "sacks" and cfg.resolved_world == "plane":
         rng = np.random.default_rng([20261215, seed])
         view, T_world_camera, bags = _render_plane_sacks(cfg, camera, rng)
+        floor = 0.0
         sensor_rng = rng  # as the scenes always drew it
     else:
         rng = np.random.default_rng([20261215, seed, KINDS.index(cfg.kind) + 1])
-        view, T_world_camera, bags = _render_pallet_world(cfg, camera, rng)
+        view, T_world_camera, bags, floor = _render_pallet_world(cfg, camera, rng)
         sensor_rng = np.random.default_rng([20261215, seed, 100])
     extra_rng = np.random.default_rng([20261215, seed, 101])
     depth = apply_sensor(view, sensor, K.fx, K.cx, sensor_rng, extra_rng)
     T_base_world = make_transform(np.eye(3), -np.asarray(cfg.base_offset))
     return Scene(
-        depth, K, T_world_camera, T_base_world, bags, cfg.kind, sensor.name, cfg.resolved_world
+        depth,
+        K,
+        T_world_camera,
+        T_base_world,
+        bags,
+        cfg.kind,
+        sensor.name,
+        cfg.resolved_world,
+        floor,
     )
 
 
@@ -570,6 +588,7 @@ def write_scene(scene: Scene, out_dir: Path, stem: str) -> list[Path]:
             for b in scene.bags
         ],
         "T_base_camera": scene.T_base_camera.tolist(),
+        "floor_z_base": scene.floor_z,
         "intrinsics": asdict(scene.intrinsics),
         "scene": {"kind": scene.kind, "sensor": scene.sensor, "world": scene.world},
     }
