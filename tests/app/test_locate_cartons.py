@@ -218,3 +218,56 @@ def test_a_sacks_flat_top_is_no_support_for_the_cartons():
     for b in scene.bags:
         T = scene.T_base_world @ b.T_world_bag
         assert any(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.01 for f in res.bags)
+
+
+@pytest.mark.slow
+def test_a_deck_as_high_as_the_cartons_is_their_support_not_the_floor():
+    """The deck stands 0.147 m over the floor, the cartons are 0.15 m tall: from the floor its
+    bare strips beside them look like cartons, and the floor's search found 11 (the 8 cartons
+    and 3 strips) against the deck's 8. Cartons whose tops lie in a nearer plane that holds
+    cartons itself do not count for the farther one (stereo mixed scene 27019)."""
+    scene, res = _located(27019, "mixed", "stereo")
+    boxes = [f for f in res.bags if f.template.startswith("box:")]
+    truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags if b.kind == "carton"]
+    assert len(boxes) == len(truths) == 8
+    for f in boxes:  # (a strip was 15 cm under its nearest carton)
+        assert min(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) for T in truths) < 0.02
+
+
+def test_cartons_in_a_nearer_plane_that_holds_cartons_do_not_count_for_a_farther_one():
+    from bagreg.app.boxes import _held
+    from bagreg.app.footprints import Candidate
+    from bagreg.app.instances_search import SearchResult
+    from bagreg.app.support import SupportPlane
+
+    def plane(offset):
+        return SupportPlane(np.array([0.0, 0.0, -1.0]), offset, 0.1, [])
+
+    def carton(z_top, layer):
+        return Candidate(0, 0.0, 0.0, 0.0, z_top, layer, 0.5)
+
+    floor, deck = plane(2.0), plane(1.85)  # the deck 0.15 m over the floor
+    on_deck = [carton(0.15, 1)] * 3
+    on_floor = [carton(0.30, 2)] * 3 + [carton(0.148, 1)] * 2  # 2 bare strips of the deck
+    tried = [(deck, None, None, SearchResult(on_deck, None, 0))]
+    tried.append((floor, None, None, SearchResult(on_floor, None, 0)))
+    assert _held(floor, on_floor, tried) == 3 and _held(deck, on_deck, tried) == 3
+    # a nearer plane that holds no carton (a sack's flat top) takes nothing from the deck's
+    empty = [(plane(1.70), None, None, SearchResult([], None, 0)), tried[0]]
+    assert _held(deck, on_deck, empty) == 3
+    # a bottom-layer carton whose top is not at the deck's height counts
+    assert _held(floor, [carton(0.10, 1)], tried) == 1
+
+
+@pytest.mark.slow
+def test_a_taller_size_fitted_to_a_lower_cartons_top_is_rejected_as_sunk():
+    """Of two sizes with one footprint (0.40 x 0.30, 0.20 and 0.25 m tall), the taller was
+    fitted to a 0.20 m carton's top, its bottom 47 mm under the deck it stands on: a pose no
+    carton can have, reported until the check (stereo mixed scene 27041, from 2.6 m)."""
+    scene, res = _located(27041, "mixed", "stereo")
+    assert "sunk" in [r.check for r in res.rejected]
+    deck = [scene.T_base_world @ b.T_world_bag for b in scene.bags if b.kind == "carton"]
+    low = min(T[2, 3] for T in deck)  # the cartons' bottoms: the deck
+    for f in res.bags:
+        if f.template.startswith("box:"):
+            assert f.T_frame_bag[2, 3] > low - 0.02

@@ -168,3 +168,37 @@ def test_warm_up_loads_the_network_that_locate_uses():
         r = client.post("/v1/locate", params=params, content=body.getvalue())
         assert r.status_code == 200, r.text
         assert _load.cache_info().misses == loaded, "the first request loaded weights"
+
+
+def test_the_configs_locate_section_applies_to_every_request(tmp_path, scene):
+    """``locate: {floor_z: ...}`` in the service config: a request with a hand-eye gets the
+    depth offset measured on the floor (in its settings); one without is a 4xx naming it."""
+    import json
+
+    from bagreg.io import depth_to_points
+
+    grid = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    he = tmp_path / "he.json"
+    he.write_text(json.dumps({"T_base_camera": scene.T_base_camera.tolist()}))
+    cfg = ServiceConfig(timeout_s=120, hand_eye={"c": str(he)}, locate={"floor_z": scene.floor_z})
+    assert cfg.locate_config().floor_z == scene.floor_z
+    client = TestClient(create_app(cfg))
+    body = _pcd(grid, len(grid), 1)
+    r = client.post("/v1/locate", params={"template": "cement_25kg", "hand_eye": "c"}, content=body)
+    assert r.status_code == 200, r.text
+    bias = r.json()["settings"]["depth_bias"]
+    assert bias["corrected"] and abs(bias["offset_mm"]) < 0.5  # this sensor has no offset
+    assert len(r.json()["bags"]) == 1
+    r = client.post("/v1/locate", params={"template": "cement_25kg"}, content=body)
+    assert 400 <= r.status_code < 500 and "hand-eye" in r.json()["error"]["message"]
+
+
+@pytest.mark.parametrize(
+    "section, problem",
+    [({"min_confidance": 0.7}, "min_confidance"), ({"method": "fgr"}, "set locate_method")],
+)
+def test_a_bad_locate_section_stops_the_start(section, problem):
+    from bagreg.errors import BagregError
+
+    with pytest.raises(BagregError, match=problem):
+        ServiceConfig(locate=section)

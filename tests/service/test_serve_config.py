@@ -4,6 +4,7 @@ import pytest
 from typer.testing import CliRunner
 
 from bagreg.cli import app
+from bagreg.errors import BagregError
 
 
 @pytest.fixture
@@ -37,3 +38,13 @@ def test_a_token_flag_satisfies_a_public_host_from_the_yaml(tmp_path, served):
     f = tmp_path / "service.yaml"
     f.write_text("host: 0.0.0.0\n")
     assert served("--config", str(f), "--token", "s3cret").host == "0.0.0.0"
+
+
+def test_a_locate_section_in_the_yaml_reaches_every_request(tmp_path, served):
+    f = tmp_path / "service.yaml"
+    f.write_text("locate_method: fgr\nlocate:\n  floor_z: -0.12\n  roi: [0.0, 1.2, -0.4, 0.4]\n")
+    got = served("--config", str(f)).locate_config()
+    assert (got.floor_z, got.roi, got.method) == (-0.12, (0.0, 1.2, -0.4, 0.4), "fgr")
+    f.write_text("locate:\n  floor_z: low\n")
+    r = CliRunner().invoke(app, ["serve", "--config", str(f)])  # main() exits 2 on it
+    assert isinstance(r.exception, BagregError) and "locate.floor_z" in str(r.exception)

@@ -23,6 +23,14 @@ from bagreg.geometry import inverse, make_transform
 
 #: a carton's points are those within this of its footprint (its rounded edges, sides)
 POINT_MARGIN = 0.01
+#: a carton's top within this (metres) of a nearer support plane's height lies in it
+#: (``_held``)
+COPLANAR_TOP = 0.02
+#: a carton whose bottom reaches further below the plane it stands on than this (metres),
+#: or this many times the depth noise measured on it, is rejected ("sunk"): the 0.25 m
+#: template of a 0.40 x 0.30 footprint on a 0.20 m carton of that footprint, its top on the
+#: carton's top, reached 47 mm below the deck (stereo mixed scene 27041, from 2.6 m)
+SUNK, SUNK_NOISE = 0.02, 3.0
 #: its top's plane is fitted on its points within the footprint shrunk by this
 PLANE_MARGIN = 0.03
 #: how far in from its sides a carton's top face is flat: cardboard edges are rounded over
@@ -112,9 +120,9 @@ def find_cartons(
         return support, T_cs, pts_s, res
 
     # where farther planes could hold the packages as well, the one on which the search
-    # finds the most cartons does (of as many, the nearest)
+    # finds the most cartons does (of as many, the nearest; ``_held``)
     tried = [search_on(sp) for sp in (support, *support.rivals)]
-    support, T_cs, pts_s, res = max(tried, key=lambda t: len(t[3].found))
+    support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3].found, tried))
     found = []
     # each carton looks only at the points in its x range (the frame's points sorted by x
     # once: 13 cartons' footprint tests over all of a frame's points took ~100 ms)
@@ -132,6 +140,25 @@ def find_cartons(
         T = _pose(c, fp, sub, inside, T_cs)
         found.append(FoundCarton(c.template, T, c, points[idx[near]]))
     return CartonSearch(found, support, res.considered)
+
+
+def _held(plane: SupportPlane, found: list[Candidate], tried: list[tuple]) -> int:
+    """The cartons a support plane's search found that count for it against the other
+    planes ``tried`` (``(plane, _, _, result)``): all but those of its bottom layer whose tops
+    lie in a nearer plane that holds cartons itself (``COPLANAR_TOP``). From the floor, a
+    pallet's deck as high as a carton (0.147 m under 0.15 m cartons) shows its bare strips
+    beside them as cartons of the floor: 11 cartons on the floor against the deck's 8, and
+    three of them were the deck (stereo mixed scene 27019). Such a strip is the nearer plane
+    as much as a carton top; a carton of a lower layer seen beside an upper one is too, and
+    is then not reported (a miss, where the strip was a wrong pose)."""
+    nearer = [
+        plane.offset - q.offset
+        for q, _, _, r in tried
+        if q.offset < plane.offset - COPLANAR_TOP and r.found
+    ]
+    return sum(
+        1 for c in found if c.layer > 1 or all(abs(c.z_top - h) > COPLANAR_TOP for h in nearer)
+    )
 
 
 class CartonCheck(NamedTuple):
@@ -164,10 +191,29 @@ def check_carton(
     spec: TemplateSpec,
     depth_index: FreeSpace,
     limits: CartonLimits,
+    support: SupportPlane | None = None,
+    noise: float = 0.0,
 ) -> CartonCheck:
-    """``locate``'s acceptance checks on one carton found by the search."""
+    """``locate``'s acceptance checks on one carton found by the search. ``support``: the
+    plane it stands on (in view), which its bottom may not reach far below (``SUNK``;
+    ``noise``: the depth noise measured on it)."""
     from scipy.spatial import cKDTree
 
+    if support is not None:
+        bottom = spec.points[spec.points[:, 2] <= spec.points[:, 2].min() + 1e-6]
+        T = carton.T_camera_bag
+        sunk = -float(support.signed_distance(bottom @ T[:3, :3].T + T[:3, 3]).min())
+        if sunk > max(SUNK, SUNK_NOISE * noise):
+            return CartonCheck(
+                0.0,
+                float("inf"),
+                0.0,
+                0.0,
+                0.0,
+                "sunk",
+                f"at the fitted pose the carton reaches {sunk * 1000:.0f} mm below the plane it "
+                "stands on (a taller size fitted to a lower carton's top)",
+            )
     T_bag_camera = inverse(carton.T_camera_bag)
     obs = carton.points
     if len(obs) > CHECK_POINTS:  # a regular subsample: the checks are fractions
@@ -285,7 +331,10 @@ def locate_cartons(
     for i, c in enumerate(res.cartons):
         spec = specs[c.spec]
         claimed |= c.candidate.contains(xy, footprint_of(spec), POINT_MARGIN)
-        ch = check_carton(c, spec, depth_index, limits)
+        # a support inferred under the tops (the deck out of sight) says nothing of how low
+        # their bottoms are
+        in_view = res.support if res.support.inferred_from is None else None
+        ch = check_carton(c, spec, depth_index, limits, in_view, noise)
         T = T_frame_camera @ c.T_camera_bag
         if ch.check:
             rejected.append(Rejected(i, len(c.points), ch.confidence, ch.reason, ch.check, T))

@@ -110,7 +110,7 @@ def corrected_frame(
     if T_base_camera is None:
         raise BagregError(
             "floor_z is the floor's height in the base frame: it needs the camera's pose there "
-            "(--hand-eye FILE)"
+            "(a hand-eye: locate --hand-eye FILE, or the request's hand_eye)"
         )
     if not np.isfinite(floor_z):
         raise BagregError(f"floor_z={floor_z} must be a finite height in metres")

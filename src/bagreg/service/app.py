@@ -68,8 +68,12 @@ class ServiceConfig:
     weights: str | None = None
     #: worker threads doing the registrations (2 measured best on two cores)
     workers: int = 2
+    #: the cell's other ``locate`` settings (``LocateConfig``'s keys, as in ``locate --config``'s
+    #: ``locate`` section: ``roi``, ``floor_z``, ``min_confidence``, ...), for every request
+    locate: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        self.locate_config()  # a wrong key or type stops the start, naming it
         loopback = self.host in ("localhost",) or _is_loopback(self.host)
         if self.workers < 1:
             raise BagregError(f"workers must be >= 1, got {self.workers}")
@@ -78,6 +82,21 @@ class ServiceConfig:
                 f"serving on {self.host} (not loopback) needs an API token: pass "
                 "--token (clients send 'Authorization: Bearer TOKEN')"
             )
+
+    def locate_config(self) -> Any:
+        """The ``LocateConfig`` of every ``/v1/locate``: the ``locate`` section with
+        ``locate_method`` and ``weights``."""
+        from bagreg.app.config import LocateConfig
+        from bagreg.config import from_dict
+
+        for key, instead in (("method", "locate_method"), ("weights", "weights")):
+            if key in self.locate:
+                raise BagregError(f"service config: locate.{key}: set {instead} instead")
+        return from_dict(
+            LocateConfig,
+            {**self.locate, "method": self.locate_method, "weights": self.weights},
+            "service config: locate",
+        )
 
 
 def _is_loopback(host: str) -> bool:
@@ -110,6 +129,7 @@ class Service:
         #: worker thread (e.g. RosbridgePublisher.publish)
         self.on_result = on_result
         self.hand_eyes = {k: read_hand_eye(v) for k, v in cfg.hand_eye.items()}
+        self.locate_cfg = cfg.locate_config()
         self.executor = concurrent.futures.ThreadPoolExecutor(
             max_workers=cfg.workers, thread_name_prefix="bagreg"
         )
@@ -509,7 +529,7 @@ async def locate_endpoint(
 
 
 def locate_work(svc: Service, q: LocateQuery, body: bytes) -> dict:
-    from bagreg.app.locate import LocateConfig, locate
+    from bagreg.app.locate import locate
 
     cloud = read_body_cloud(body, q.format or sniff_format(body), q.depth)
     if len(cloud) > svc.cfg.max_points:
@@ -522,7 +542,7 @@ def locate_work(svc: Service, q: LocateQuery, body: bytes) -> dict:
         cloud.points,
         q.template,
         svc.hand_eyes.get(q.hand_eye) if q.hand_eye else None,
-        LocateConfig(method=svc.cfg.locate_method, weights=svc.cfg.weights),
+        svc.locate_cfg,
     )
     out = res.to_json(q.pose_format)
     out["input"] = {"points": len(cloud), "dropped_non_finite": cloud.num_dropped}
