@@ -4,14 +4,16 @@ the same pallet scenes, rendered once with the whole sensor and once with each e
     .venv/bin/python benchmarks/bags/sensor_ablation.py [--sensor stereo] [--kind sacks]
                                                         [--scenes 30] [--first-seed 22000]
                                                         [--effects full,nonoise,nobias]
-                                                        [--out FILE.md]
+                                                        [--floor-reference] [--out FILE.md]
 
 Each effect is a change to the sensor preset (``bagreg.data.sensor.SENSORS``); ``full`` is the
 preset itself. The rows are ``bm_bags.run`` (ICP, the default ``locate``, every template of a
 scene in one call), so they read as the realistic report's: recall and "within 5 mm and 2 deg"
 of the visible packages. The scenes are the same in every row except for what the effect
-changes (the ideal view and the noise's draws come from the seed). A diagnosis, not a
-held-out measurement: the seeds are the caller's.
+changes (the ideal view and the noise's draws come from the seed). ``--floor-reference``:
+``locate`` is given the floor's height, the frame's depth offset removed on it
+(``bm_bags.run(floor_reference=True)``): what the sensor costs once a cell has calibrated its
+floor. A diagnosis, not a held-out measurement: the seeds are the caller's.
 """
 
 from __future__ import annotations
@@ -37,7 +39,12 @@ EFFECTS = {
 
 
 def ablate(
-    sensor: str, kind: str, scenes: int, first: int, effects: list[str]
+    sensor: str,
+    kind: str,
+    scenes: int,
+    first: int,
+    effects: list[str],
+    floor_reference: bool = False,
 ) -> list[tuple[str, dict]]:
     """``(effect, bm_bags row)`` for each effect, in order."""
     import torch
@@ -51,7 +58,7 @@ def ablate(
     rows = []
     for e in effects:
         model = replace(base, **EFFECTS[e])
-        row = bm_bags.run("icp", scenes, True, first, kind, model, "pallet")
+        row = bm_bags.run("icp", scenes, True, first, kind, model, "pallet", floor_reference)
         rows.append((e, row))
     return rows
 
@@ -80,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenes", type=int, default=30)
     p.add_argument("--first-seed", type=int, default=22000)
     p.add_argument("--effects", default="full,nonoise,nobias")
+    p.add_argument("--floor-reference", action="store_true", help="locate given floor_z")
     p.add_argument("--out", type=Path, default=None, help="also write the table here")
     args = p.parse_args(argv)
     effects = [e.strip() for e in args.effects.split(",") if e.strip()]
@@ -92,12 +100,15 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
-    rows = ablate(args.sensor, args.kind, args.scenes, args.first_seed, effects)
+    rows = ablate(
+        args.sensor, args.kind, args.scenes, args.first_seed, effects, args.floor_reference
+    )
     from bagreg.provenance import git_revision
 
     head = [
         f"# Sensor ablation: {args.kind}, {args.sensor} sensor, pallet world, seeds "
-        f"{args.first_seed}-{args.first_seed + args.scenes - 1}",
+        f"{args.first_seed}-{args.first_seed + args.scenes - 1}"
+        + (", floor reference" if args.floor_reference else ""),
         "",
         f"{datetime.now(UTC).isoformat(timespec='seconds')}, git {git_revision()}; "
         "`benchmarks/bags/sensor_ablation.py` (ICP, the default `locate`).",
