@@ -328,12 +328,12 @@ def locate_cartons(
     claimed = np.zeros(len(points), dtype=bool)
     T_sc = inverse(res.support.T_camera_support())
     xy = points @ T_sc[:2, :3].T + T_sc[:2, 3]
+    # a support inferred under the tops (the deck out of sight) says nothing of how low their
+    # bottoms are
+    in_view = res.support if res.support.inferred_from is None else None
     for i, c in enumerate(res.cartons):
         spec = specs[c.spec]
         claimed |= c.candidate.contains(xy, footprint_of(spec), POINT_MARGIN)
-        # a support inferred under the tops (the deck out of sight) says nothing of how low
-        # their bottoms are
-        in_view = res.support if res.support.inferred_from is None else None
         ch = check_carton(c, spec, depth_index, limits, in_view, noise)
         T = T_frame_camera @ c.T_camera_bag
         if ch.check:
