@@ -260,6 +260,21 @@ def test_cartons_in_a_nearer_plane_that_holds_cartons_do_not_count_for_a_farther
 
 
 @pytest.mark.slow
+def test_a_dark_label_at_a_cartons_end_does_not_make_it_another_size():
+    """A dark label that returns no depth runs up to an end's rounded edge and opens the top's
+    region there: the end's outline lay around the label, the fit inset the ends 22 mm and
+    the sides 8, and the carton was dropped as another size's (stereo carton scene 27058,
+    0.9 m under the camera). On the outline where it faces depth, it is the carton's own."""
+    scene, res = _located(27058, "cartons", "stereo")
+    bag = scene.bags[2]
+    assert bag.template == "box:0.30x0.20x0.15"
+    T = scene.T_base_world @ bag.T_world_bag
+    near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.05]
+    assert len(near) == 1
+    assert np.linalg.norm(near[0].T_frame_bag[:3, 3] - T[:3, 3]) < 0.005
+
+
+@pytest.mark.slow
 def test_a_taller_size_fitted_to_a_lower_cartons_top_is_rejected_as_sunk():
     """Of two sizes with one footprint (0.40 x 0.30, 0.20 and 0.25 m tall), the taller was
     fitted to a 0.20 m carton's top, its bottom 47 mm under the deck it stands on: a pose no

@@ -178,3 +178,34 @@ def test_a_carton_between_two_found_ones_is_found_by_their_sides():
     xs = sorted(c.x for c in found)
     assert np.allclose(xs, [0.45 + L / 2 + i * L for i in range(3)], atol=0.004)
     assert all(abs(c.y - 0.5) < 0.002 for c in found)
+
+
+def test_the_outline_facing_depth_leaves_out_the_edges_beside_dropouts():
+    """``outline_points(facing_depth=True)`` keeps the outline where the cell beyond has a
+    height (a dip, a drop) and leaves it out where the camera returned nothing there: the
+    end beside a strip without depth has no points, the other three sides keep theirs."""
+    hm = _carton_map(label=False)
+    ys, xs = np.mgrid[0:200, 0:240]
+    x, y = (xs + 0.5) * CELL, (ys + 0.5) * CELL
+    u = (x - X) * np.cos(YAW) + (y - Y) * np.sin(YAW)
+    height = hm.height.copy()
+    height[(u > L / 2) & (u < L / 2 + 0.03)] = np.nan  # beyond the +x end: no depth
+    hm = HeightMap(height, np.zeros(2), CELL)
+    fp, start = Footprint(L, W, H), _start()
+
+    def by_side(q):
+        d = q - [X, Y]
+        uq = d @ [np.cos(YAW), np.sin(YAW)]
+        vq = d @ [-np.sin(YAW), np.cos(YAW)]
+        ends = np.abs(uq) - L / 2 > np.abs(vq) - W / 2
+        return [
+            int((ends & (uq > 0)).sum()),
+            int((ends & (uq < 0)).sum()),
+            int((~ends & (vq > 0)).sum()),
+            int((~ends & (vq < 0)).sum()),
+        ]
+
+    every = by_side(outline_points(start, fp, hm, dip_mask(hm), 0.015))
+    facing = by_side(outline_points(start, fp, hm, dip_mask(hm), 0.015, facing_depth=True))
+    assert every[0] > 20 and facing[0] == 0
+    assert facing[1:] == every[1:] and min(facing[1:]) > 20

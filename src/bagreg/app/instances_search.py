@@ -432,6 +432,7 @@ def outline_points(
     dips: np.ndarray,
     band: float,
     view: np.ndarray | None = None,
+    facing_depth: bool = False,
 ) -> np.ndarray:
     """``(K, 2)`` support-frame points of the outline of ``cand``'s own top region: the connected
     cells within ``band`` of its top plane and not in ``dips`` (``_own_top``) under its core,
@@ -441,7 +442,8 @@ def outline_points(
     top (a dip, a drop, a dropout beside the carton), within ``OUTLINE_REACH`` of its footprint.
     Where the region runs on past that (a neighbour at the same height with no dip between them)
     that side has no points; nor where it meets the frame's border (``view``: the cells in view;
-    the region's edge there is the border's, not its own)."""
+    the region's edge there is the border's, not its own). ``facing_depth``: only the edges
+    where the cell beyond has depth (a dip or a drop, not a dropout)."""
     from scipy import ndimage
 
     w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH)
@@ -472,6 +474,8 @@ def outline_points(
             edge = region & ~np.roll(region, -step, axis=axis) & reach
             if seen is not None:  # what lies beyond is in view
                 edge &= np.roll(seen, -step, axis=axis)
+            if facing_depth:
+                edge &= np.roll(np.isfinite(hm.height[w.index]), -step, axis=axis)
             border = [slice(None), slice(None)]  # the window's border is no outline
             border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
             edge[tuple(border)] = False
@@ -510,8 +514,40 @@ def fit_outline(
     border is no outline). Its centre then rests on its outline alone, so ``None`` where
     fewer than three sides are seen: a corner's two sides say nothing of its size, nor
     where it is along a side they do not show; nor where the fit turns it past ``REFINE_YAW``
-    (its start was a wrong yaw the part in view could not rule out)."""
-    q = outline_points(cand, fp, hm, dips, band, view)
+    (its start was a wrong yaw the part in view could not rule out).
+
+    Where the insets differ, the fit is made once more on the outline where it faces depth
+    (``outline_points(facing_depth=True)``): a dark label that returns no depth and runs up
+    to an end's rounded edge opens the top's region there, and the end's outline then lies
+    around the label, 3-4 cm in (stereo carton scene 27058: its fit insetting the ends 22 mm
+    and the sides 8, dropped as another size's). A smaller carton's ends face a dip or a
+    drop, and lie as far in on the second fit as on the first; only a smaller carton whose
+    whole end faced a dropout (no depth for a centimetre or more beyond it: 1-3 m from a
+    RealSense-class camera an occlusion shadow beside a carton is 3-7 mm wide) would lose
+    that end on it. (Asking all four sides of the second fit lost scene 27058's carton: its
+    label covers the end.)"""
+    fitted = _fit_outline(outline_points(cand, fp, hm, dips, band, view), cand, fp, hm, view, cut)
+    if fitted is _SIZE:
+        q = outline_points(cand, fp, hm, dips, band, view, facing_depth=True)
+        fitted = _fit_outline(q, cand, fp, hm, view, cut)
+        if fitted is cand:  # too few points facing depth: no fit of its outline
+            fitted = _SIZE
+    return None if fitted is _SIZE else fitted
+
+
+#: ``_fit_outline``'s answer where the ends' and sides' insets differ
+_SIZE = object()
+
+
+def _fit_outline(
+    q: np.ndarray,
+    cand: Candidate,
+    fp: Footprint,
+    hm: HeightMap,
+    view: np.ndarray | None,
+    cut: bool,
+) -> Candidate | object | None:
+    """``fit_outline`` on the outline points ``q``; ``_SIZE`` where the insets differ."""
     unfit = None if cut else cand
     if len(q) < 3 * OUTLINE_MIN_POINTS:
         return unfit
@@ -562,7 +598,7 @@ def fit_outline(
     if moved > OUTLINE_MAX_MOVE or abs(p[2] - cand.yaw) > np.radians(turn):
         return unfit
     if apart and abs(p[3] - p[4]) > OUTLINE_SIZE_TOL:
-        return None
+        return _SIZE
     if not ((p[3:] >= -OUTLINE_REACH) & (p[3:] <= OUTLINE_MAX_INSET)).all():
         return None
     if cut and p[3:].max() > CUT_MAX_INSET:  # a larger size's footprint, its far end unseen
