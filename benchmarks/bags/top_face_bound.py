@@ -50,6 +50,7 @@ def ideal_errors(seed: int, kind: str, sensor: str) -> list[tuple[float, float, 
     import bm_bags
 
     from bagreg.app.depth_bias import corrected_frame
+    from bagreg.app.templates import parse_size
     from bagreg.data.scenes import SceneConfig, render_scene
     from bagreg.io import depth_to_points
 
@@ -63,7 +64,7 @@ def ideal_errors(seed: int, kind: str, sensor: str) -> list[tuple[float, float, 
     for bag in scene.bags:
         if bag.kind != "carton" or bm_bags._visible(bag) < bm_bags.VISIBLE:
             continue
-        length, width, height = (float(v) for v in bag.template.split(":")[1].split("x"))
+        length, width, height = parse_size(bag.template.split(":", 1)[1], "box")
         T = scene.T_base_world @ bag.T_world_bag  # the origin: the bottom's centre
         distance = float(np.linalg.norm(T[:3, 3] - T_bc[:3, 3]))
         q = (base - T[:3, 3]) @ T[:3, :3]  # the carton's frame: the top at z = height

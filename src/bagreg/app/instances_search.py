@@ -461,9 +461,8 @@ def outline_points(
         return none
     # the top's holes (a dark label returns no depth) are top, also where they reach its
     # rounded edge: no cell without depth deeper inside than an edge's inset is outline
-    hole = ~np.isfinite(hm.height[w.index]) & cand.contains(flat, fp, -OUTLINE_MAX_INSET).reshape(
-        win.shape
-    )
+    depth = np.isfinite(hm.height[w.index])
+    hole = ~depth & cand.contains(flat, fp, -OUTLINE_MAX_INSET).reshape(win.shape)
     if seen is not None:  # (in view: beyond the frame's border nothing was seen)
         hole &= seen
     region = ndimage.binary_fill_holes((lab == np.bincount(core).argmax()) | hole)
@@ -475,7 +474,7 @@ def outline_points(
             if seen is not None:  # what lies beyond is in view
                 edge &= np.roll(seen, -step, axis=axis)
             if facing_depth:
-                edge &= np.roll(np.isfinite(hm.height[w.index]), -step, axis=axis)
+                edge &= np.roll(depth, -step, axis=axis)
             border = [slice(None), slice(None)]  # the window's border is no outline
             border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
             edge[tuple(border)] = False
