@@ -286,3 +286,56 @@ def test_a_taller_size_fitted_to_a_lower_cartons_top_is_rejected_as_sunk():
     for f in res.bags:
         if f.template.startswith("box:"):
             assert f.T_frame_bag[2, 3] > low - 0.02
+
+
+def test_a_sack_passing_through_a_located_carton_is_rejected():
+    from bagreg.app.mixed import _through_cartons
+    from bagreg.app.results import LocatedBag
+    from bagreg.app.templates import parse_templates
+
+    sack, box = parse_templates("feed_10kg,box:0.30x0.20x0.15")
+    names = {sack.name: sack, box.name: box}
+
+    def bag(template, x, z, id_=0):
+        T = np.eye(4)
+        T[:3, 3] = (x, 0.0, z)
+        return LocatedBag(id_, T, T[:3, 3], np.array([0, 0, -1.0]), 1.0, 0.001, 500, template)
+
+    carton = bag(box.name, 0.0, 0.30)
+    # beside the carton, touching it: kept; its end 5 cm into the carton: rejected
+    beside = bag(sack.name, (box.length + sack.length) / 2 + 0.002, 0.30, 1)
+    into = bag(sack.name, (box.length + sack.length) / 2 - 0.05, 0.40, 2)
+    kept, through = _through_cartons([beside, into], sack, [carton], names)
+    assert [b.id for b in kept] == [1]
+    assert [(r.instance, r.check) for r in through] == [(2, "overlap")]
+    assert "pass through the box:0.3x0.2x0.15 carton located at (0.000, 0.000, 0.300)" in (
+        through[0].reason
+    )
+    assert _through_cartons([into], sack, [], names) == ([into], [])  # no carton located
+
+
+@pytest.mark.slow
+def test_a_sack_fitted_across_cartons_the_search_missed_is_not_reported():
+    """Four cartons 2.7 m under a stereo camera were missed (12 mm noise over 20 mm gaps) and
+    a feed sack was fitted across two of them, its end 5 cm into the carton located beside
+    them (stereo mixed scene 27036)."""
+    scene, res = _located(27036, "mixed", "stereo")
+    truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
+    for f in res.bags:
+        assert min(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) for T in truths) < 0.02
+    assert "overlap" in [r.check for r in res.rejected]
+
+
+@pytest.mark.slow
+def test_a_deck_out_of_sight_is_searched_though_the_floor_scores():
+    """The deck of a pallet 3.1 m under the camera showed no plane of its own between the
+    cartons, and the floor scored a little (the sacks' crowns beside the cartons stood at
+    about a carton's height over it): searched on the floor alone, all nine cartons and both
+    sacks were missed (structured-light mixed scene 29023). The deck inferred under the
+    cartons' tops is searched too, and holds them."""
+    scene, res = _located(29023, "mixed")
+    assert len(scene.bags) == 11
+    for b in scene.bags:
+        T = scene.T_base_world @ b.T_world_bag
+        assert any(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.01 for f in res.bags)
+    assert res.settings["support_plane"]["inferred_from_tops_offset_camera"] is not None

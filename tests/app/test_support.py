@@ -92,6 +92,25 @@ def test_a_deck_hidden_by_sacks_is_a_lesser_peak_of_the_heights(rng):
     assert sp.score >= 0.02
 
 
+def test_a_deck_in_noise_is_the_support_where_no_plane_ties_with_it(rng):
+    """As above, with the pallet's sides and blocks standing a sack's height over the floor
+    and clutter as high over the crowns: the floor scores a little, the crowns' plane a
+    tenth of that, a tie, and the nearer of the two was chosen (stereo sack scene 29046, 2.7
+    m up: 0.006 and 0.001, every sack rejected as sunk into the crowns' plane). The deck's
+    lesser peak scores ten times more than either, and is the support."""
+    from bagreg.app.support import SACK_TOP_LOW, WEAK_PLANES_BELOW, _support_score, choose_support
+
+    sides = _band(rng, 1000, 2.70, 2.79)
+    floor, crowns = _layer(rng, 15000, 2.93, 0.01), _layer(rng, 2500, 2.70, 0.012)
+    blocks = _band(rng, 200, 2.85, 2.87)  # 6-8 cm over the floor: a sack's crown's height
+    clutter = _band(rng, 40, 2.62, 2.64)  # as high over the crowns
+    pts = np.concatenate([floor, crowns, sides, blocks, clutter, _layer(rng, 150, 2.79, 0.009)])
+    n = np.array([0.0, 0.0, -1.0])
+    assert _support_score(pts, n, 2.93, [0.10], SACK_TOP_LOW) > WEAK_PLANES_BELOW
+    sp = choose_support(pts, [0.10], low=SACK_TOP_LOW)
+    assert sp.offset == pytest.approx(2.79, abs=0.005)
+
+
 def test_no_plane_in_a_noisy_cloud(rng):
     """Widening the histogram's bins with the noise finds no plane in a cloud that has none."""
     from bagreg.app.support import parallel_planes

@@ -8,7 +8,8 @@
 3. each other template (a sack, a file) is located by ``locate``'s own path on the points
    left, on the cartons' support plane where cartons were found on it (the same deck), and
    where two templates fitted the same package, the better-supported fit (inlier fraction
-   times coverage) is kept and the other reported as a duplicate;
+   times coverage) is kept and the other reported as a duplicate; a fit that would pass
+   through a located carton is rejected (``overlap``);
 4. the pick order is ``locate``'s (top layer first, then nearest the base), and the settings
    used (templates, ROI, support plane) are echoed in the result.
 """
@@ -27,6 +28,13 @@ from bagreg.errors import BagregError
 #: two packages of different templates closer than this fraction of the smaller one's
 #: footprint diagonal are one package fitted twice
 SAME_PACKAGE = 0.3
+#: a sack and a carton both located are two packages only where less than ``MAX_OVERLAP`` of
+#: the sack template's points lie ``OVERLAP_DEPTH`` or more inside the carton: two packages
+#: cannot pass through each other (stereo mixed scene 27036, 3.2 m up: a feed sack fitted
+#: across two cartons that the search had missed, its end 5 cm into the located carton beside
+#: them, 6.6% of its points inside)
+OVERLAP_DEPTH = 0.01
+MAX_OVERLAP = 0.01
 #: raw points the free-space index of the cartons' checks is built from (a regular subsample)
 FREE_SPACE_POINTS = 100_000
 
@@ -51,6 +59,40 @@ def _dedupe(bags: list, specs: dict[str, TemplateSpec]) -> tuple[list, list]:
         else:
             kept.append(b)
     return kept, dup
+
+
+def _inside(points: np.ndarray, carton: Any, spec: TemplateSpec) -> np.ndarray:
+    """Which frame ``points`` lie ``OVERLAP_DEPTH`` or more inside a located carton's box."""
+    T = carton.T_frame_bag  # the box's bottom face's centre, x along its length
+    q = (points - T[:3, 3]) @ T[:3, :3]
+    m = OVERLAP_DEPTH
+    inside = (np.abs(q[:, 0]) < spec.length / 2 - m) & (np.abs(q[:, 1]) < spec.width / 2 - m)
+    return inside & (q[:, 2] > m) & (q[:, 2] < spec.height - m)
+
+
+def _through_cartons(
+    bags: list, spec: TemplateSpec, cartons: list, specs: dict[str, TemplateSpec]
+) -> tuple[list, list]:
+    """``(kept, rejected)``: of the packages ``bags`` of template ``spec`` (a sack, a file),
+    those that pass through none of the located ``cartons`` (``MAX_OVERLAP``), and the
+    others."""
+    from bagreg.app.results import Rejected
+
+    kept, through = [], []
+    for b in bags:
+        P = spec.points @ b.T_frame_bag[:3, :3].T + b.T_frame_bag[:3, 3]
+        frac = [(float(_inside(P, c, specs[c.template]).mean()), c) for c in cartons]
+        worst, c = max(frac, key=lambda f: f[0], default=(0.0, None))
+        if worst < MAX_OVERLAP:
+            kept.append(b)
+            continue
+        x, y, z = c.T_frame_bag[:3, 3]
+        reason = (
+            f"it would pass through the {c.template} carton located at ({x:.3f}, {y:.3f}, "
+            f"{z:.3f}): {worst:.0%} of it inside"
+        )
+        through.append(Rejected(b.id, b.num_points, b.confidence, reason, "overlap", b.T_frame_bag))
+    return kept, through
 
 
 def _cartons(pts: np.ndarray, cand: np.ndarray, boxes: list[TemplateSpec], T_fc, cfg: Any):
@@ -114,10 +156,12 @@ def locate_packages(
         "roi_frame": frame,
     }
     boxes = [s for s in specs if s.kind == "box"]
-    deck = None
+    by_name = {s.name: s for s in specs}
+    deck, cartons = None, []
     if boxes:
         res = _cartons(pts, cand, boxes, T_fc, cfg)
         bags += res.bags
+        cartons = list(res.bags)
         rejected += res.rejected
         timing.update(res.timing_ms)
         cand = cand[~res.claimed]
@@ -145,8 +189,9 @@ def locate_packages(
         # on the cartons' support plane: the sacks stand on the same deck, and of the
         # points the cartons left, a sack's crowns or the cartons' rims can look like it
         r = locate(cand, s.source or s.name, T_base_camera, single, preprocess_cfg, deck)
-        bags += r.bags
-        rejected += r.rejected
+        kept, through = _through_cartons(r.bags, s, cartons, by_name)
+        bags += kept
+        rejected += r.rejected + through
         warnings += r.warnings
         if r.settings:  # its own support plane, noise and inlier distance
             settings.setdefault("per_template", {})[s.name] = r.settings

@@ -162,7 +162,10 @@ class SupportPlane(NamedTuple):
             nearest first (a deck under the floor's score; the deck and the floor under a
             sack's flat top), then the plane holding the most tops where it did not pass as
             flat and holds more than the chosen one (a deck whose band holds its cross
-            boards and the cartons' lowest sides); the cartons' search decides among them.
+            boards and the cartons' lowest sides), then the deck inferred under the highest
+            flat plane where it scores better than the chosen one (a deck out of sight,
+            the floor scoring for the sacks' crowns beside the cartons); the cartons'
+            search decides among them.
     """
 
     normal: np.ndarray
@@ -482,18 +485,18 @@ def choose_support(
             scores[k] = -1.0
     cands = [(d, s) for (_, d), s in zip(planes, scores, strict=True)]
     best = max(scores)
+    far = planes[-1][1] + PLANE_DISTANCE
+
+    def inferred(k: int) -> tuple[float, float, list]:
+        n, d = planes[k]
+        under = sorted((d + h, _support_score(sub, n, d + h, heights)) for h in heights)
+        return (*max(under, key=lambda o: o[1]), under)  # max keeps the first of a tie
+
     if flat_tops and best < MIN_SUPPORT_SCORE:
         # the highest flat plane as the packages' tops, each template's height under it; of
         # equal scores (one set of tops fits either height), the higher plane
         k = next(k for k, s in enumerate(scores) if s >= 0.0)
-
-        def inferred(k: int) -> tuple[float, float, list]:
-            n, d = planes[k]
-            under = sorted((d + h, _support_score(sub, n, d + h, heights)) for h in heights)
-            return (*max(under, key=lambda o: o[1]), under)  # max keeps the first of a tie
-
         v_offset, v_score, under = inferred(k)
-        far = planes[-1][1] + PLANE_DISTANCE
         if v_offset > far and k > 0:
             # nothing stands under the farthest plane in view (the floor around a pallet):
             # the tops are the nearest plane, flat or not (cartons that lean spread their
@@ -506,13 +509,18 @@ def choose_support(
         if not under_one and v_score >= MIN_SUPPORT_SCORE and v_score > best:
             n, d = planes[k]
             return SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
-    if not flat_tops and best < WEAK_PLANES_BELOW:
+    if not flat_tops and lesser:
         # a deck mostly hidden by sacks, seen through a stereo camera's noise from far up,
         # is no peak of the planes' histograms (the sacks' sides fill the bins up to it),
-        # only a lesser peak of the 1 cm bins: where none of the planes holds any sack,
-        # the best-scoring of those lesser peaks does, if it scores as a support
+        # only a lesser peak of the 1 cm bins: where none of the planes holds any sack, or
+        # none ties with it (``TIE_FRACTION``), the best-scoring of those lesser peaks does,
+        # if it scores as a support (stereo sack scene 29046, 2.7 m up: the deck a lesser
+        # peak scoring 0.10, the floor 0.006 and the crowns' plane 0.001, chosen as a tie)
         wscores = [_support_score(sub, n, d, heights, low) for n, d in lesser]
-        if wscores and max(wscores) >= MIN_SUPPORT_SCORE and max(wscores) > best:
+        w_best = max(wscores)
+        if w_best >= MIN_SUPPORT_SCORE and (
+            best < WEAK_PLANES_BELOW or best < TIE_FRACTION * w_best
+        ):
             k = int(np.argmax(wscores))
             extra = [(d, s) for (_, d), s in zip(lesser, wscores, strict=True)]
             n, d = lesser[k]
@@ -536,9 +544,12 @@ def choose_support(
             return deck._replace(candidates=sorted(cands + deck.candidates))
     rivals: list[SupportPlane] = []
 
-    def apart(k: int) -> bool:  # plane k is neither the chosen one nor a rival already
+    def apart_offset(offset: float) -> bool:  # neither the chosen plane nor a rival already
         taken = [planes[j][1]] + [r.offset for r in rivals]
-        return all(abs(planes[k][1] - o) > PLANE_DISTANCE for o in taken)
+        return all(abs(offset - o) > PLANE_DISTANCE for o in taken)
+
+    def apart(k: int) -> bool:  # plane k is neither the chosen one nor a rival already
+        return apart_offset(planes[k][1])
 
     if flat_tops and 0.0 < scores[j] < best:  # the chosen plane is not the best-scoring
         for k in range(j + 1, len(planes)):
@@ -554,6 +565,19 @@ def choose_support(
         k = int(np.argmax(raw))
         if scores[k] < 0.0 and raw[k] > max(scores[j], 0.0) and apart(k):
             rivals.append(SupportPlane(*planes[k], raw[k], cands))
+    if flat_tops and best >= MIN_SUPPORT_SCORE:
+        # a deck out of sight under the tops, though a plane in view scores: the floor holds
+        # the crowns of sacks beside the cartons at about their height over it (stereo mixed
+        # scene 29023, 3.1 m up: the deck showed 0.2% of the points a centimetre, no peak;
+        # the floor scored 0.03 and the cartons were searched on it alone). Inferred under the
+        # highest flat plane, never under the farthest plane in view, and searched where it
+        # scores better than the chosen plane (``find_cartons`` keeps the one holding most)
+        k = next((k for k, s in enumerate(scores) if s >= 0.0), None)
+        if k is not None:
+            v_offset, v_score, under = inferred(k)
+            if v_offset <= far and v_score > scores[j] and apart_offset(v_offset):
+                n, d = planes[k]
+                rivals.append(SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d))
     n, d = planes[j]
     if not flat_tops:  # a sack's seam plane is held on it: its height matters to the mm
         d = _refined_offset(sub, n, d, flattest)
