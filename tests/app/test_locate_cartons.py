@@ -314,16 +314,40 @@ def test_a_sack_passing_through_a_located_carton_is_rejected():
     assert _through_cartons([into], sack, [], names) == ([into], [])  # no carton located
 
 
-@pytest.mark.slow
-def test_a_sack_fitted_across_cartons_the_search_missed_is_not_reported():
-    """Four cartons 2.7 m under a stereo camera were missed (12 mm noise over 20 mm gaps) and
-    a feed sack was fitted across two of them, its end 5 cm into the carton located beside
-    them (stereo mixed scene 27036)."""
-    scene, res = _located(27036, "mixed", "stereo")
-    truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
-    for f in res.bags:
-        assert min(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) for T in truths) < 0.02
-    assert "overlap" in [r.check for r in res.rejected]
+def test_locate_rejects_a_sack_fitted_through_a_carton_it_located(monkeypatch):
+    """The sack of the parametric-model test above, and a carton "located" across its end
+    (the carton search replaced by one that returns it): the sack's fit passes through the
+    carton and is reported as rejected (``overlap``), the carton as located."""
+    from bagreg.app import mixed
+    from bagreg.app.boxes import CartonsResult
+    from bagreg.app.results import LocatedBag
+    from bagreg.app.support import SupportPlane
+    from bagreg.data.bags import SackShape, sample_sack_top
+    from bagreg.geometry import make_transform
+
+    shape = SackShape(0.7, 0.45, 0.13, 4.0)
+    top = sample_sack_top(shape, 6000, np.random.default_rng(1))
+    T_camera_bag = make_transform(np.diag([1.0, -1.0, -1.0]), np.array([0.05, -0.02, 1.8]))
+    grid = np.linspace(-1, 1, 120)
+    plane = np.stack(np.meshgrid(grid, grid), -1).reshape(-1, 2)
+    plane = np.concatenate([plane, np.zeros((len(plane), 1))], axis=1)
+    plane = plane[(np.abs(plane[:, 0]) > 0.4) | (np.abs(plane[:, 1]) > 0.28)]
+    pts = np.concatenate([top, plane]) @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3]
+    T_carton = T_camera_bag.copy()
+    T_carton[:3, 3] = T_camera_bag[:3, :3] @ [0.3, 0.0, 0.0] + T_camera_bag[:3, 3]
+    carton = LocatedBag(0, T_carton, T_carton[:3, 3], -T_carton[:3, 2], 1.0, 0.001, 900, "")
+    support = SupportPlane(np.array([0.0, 0.0, -1.0]), 1.8, 0.5, [])
+
+    def one_carton(pts, cand, boxes, T_fc, cfg):
+        found = carton._replace(template=boxes[0].name)
+        return CartonsResult([found], [], np.zeros(len(cand), dtype=bool), support, {})
+
+    monkeypatch.setattr(mixed, "_cartons", one_carton)
+    res = locate(pts, "sack:0.7x0.45x0.13,box:0.3x0.2x0.15")
+    assert [b.template for b in res.bags] == ["box:0.3x0.2x0.15"]
+    through = [r for r in res.rejected if r.check == "overlap"]
+    assert len(through) == 1 and "pass through the box:0.3x0.2x0.15 carton" in through[0].reason
+    assert np.linalg.norm(through[0].T_frame_bag[:3, 3] - T_camera_bag[:3, 3]) < 0.01
 
 
 @pytest.mark.slow

@@ -111,6 +111,26 @@ def test_a_deck_in_noise_is_the_support_where_no_plane_ties_with_it(rng):
     assert sp.offset == pytest.approx(2.79, abs=0.005)
 
 
+def test_the_deck_inferred_under_the_tops_is_no_rival_of_the_deck_itself(rng):
+    """A deck in view and the tops of 0.15 m cartons on it, 2 cm too high for their height
+    (leaning cartons, noise): the deck inferred under the tops, 2 cm over it, scores better,
+    but is the same plane, and is not searched again; 18 cm from the floor, it is."""
+    from bagreg.app.support import choose_support
+
+    floor, tops = _layer(rng, 6000, 2.95, 0.012), _layer(rng, 6000, 2.62, 0.012)
+    deck = _layer(rng, 1500, 2.79, 0.012)
+    sp = choose_support(np.concatenate([floor, deck, tops]), [0.15], flat_tops=True)
+    assert sp.offset == pytest.approx(2.79, abs=0.005)
+    assert sp.rivals == ()
+    # the deck out of sight, the floor scoring for crowns a carton's height over it (29023)
+    crowns = _band(rng, 500, 2.77, 2.84, half=0.3)  # bumpy: no plane
+    sp = choose_support(np.concatenate([floor, crowns, tops]), [0.15], flat_tops=True)
+    assert sp.offset == pytest.approx(2.95, abs=0.005)
+    assert [r.offset for r in sp.rivals if r.inferred_from is not None] == [
+        pytest.approx(2.77, abs=0.005)
+    ]
+
+
 def test_no_plane_in_a_noisy_cloud(rng):
     """Widening the histogram's bins with the noise finds no plane in a cloud that has none."""
     from bagreg.app.support import parallel_planes

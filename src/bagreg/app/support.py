@@ -571,11 +571,15 @@ def choose_support(
         # scene 29023, 3.1 m up: the deck showed 0.2% of the points a centimetre, no peak;
         # the floor scored 0.03 and the cartons were searched on it alone). Inferred under the
         # highest flat plane, never under the farthest plane in view, and searched where it
-        # scores better than the chosen plane (``find_cartons`` keeps the one holding most)
+        # scores better than the chosen plane and lies half a template's height or more from
+        # it (``find_cartons`` keeps the one holding most; nearer, it is the chosen deck
+        # itself, 1-2 cm off where the cartons lean: 13 of the 60 stereo carton scenes of
+        # 30000, each a search slower for nothing)
         k = next((k for k, s in enumerate(scores) if s >= 0.0), None)
         if k is not None:
             v_offset, v_score, under = inferred(k)
-            if v_offset <= far and v_score > scores[j] and apart_offset(v_offset):
+            other = abs(v_offset - planes[j][1]) >= 0.5 * min(heights)
+            if v_offset <= far and v_score > scores[j] and other and apart_offset(v_offset):
                 n, d = planes[k]
                 rivals.append(SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d))
     n, d = planes[j]
