@@ -30,9 +30,9 @@ from bagreg.errors import BagregError
 SAME_PACKAGE = 0.3
 #: a sack and a carton both located are two packages only where less than ``MAX_OVERLAP`` of
 #: the sack template's points lie ``OVERLAP_DEPTH`` or more inside the carton: two packages
-#: cannot pass through each other (stereo mixed scene 27036, 3.2 m up: a feed sack fitted
-#: across two cartons that the search had missed, its end 5 cm into the located carton beside
-#: them, 6.6% of its points inside)
+#: cannot pass through each other (held-out stereo mixed scene 31058, 3.1 m up: a 2 x 2
+#: block of cartons missed in 16 mm of noise, two pellet sacks fitted across them, each 5-6%
+#: inside a carton located beside the block; first seen in used 27036, 6.6%)
 OVERLAP_DEPTH = 0.01
 MAX_OVERLAP = 0.01
 #: raw points the free-space index of the cartons' checks is built from (a regular subsample)
