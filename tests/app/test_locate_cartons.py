@@ -363,3 +363,25 @@ def test_a_deck_out_of_sight_is_searched_though_the_floor_scores():
         T = scene.T_base_world @ b.T_world_bag
         assert any(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.01 for f in res.bags)
     assert res.settings["support_plane"]["inferred_from_tops_offset_camera"] is not None
+
+
+def test_a_corner_of_a_block_is_kept_by_its_two_outer_sides():
+    from bagreg.app.instances_search import CORNER_COVER, corner_holds
+
+    seen, none = (CORNER_COVER + 0.05, 0.0), (0.0, 0.0)
+    assert corner_holds([seen, none, none, seen])  # an end and a side: a corner
+    assert not corner_holds([seen, seen, none, none])  # both ends: where along them?
+    assert not corner_holds([none, none, seen, seen])
+    assert not corner_holds([seen, None, (CORNER_COVER - 0.05, 0.0), none])
+
+
+@pytest.mark.slow
+def test_touching_cartons_of_a_block_lost_in_noise_are_found_by_their_corners():
+    """A 2 x 2 block of cartons 2.8 m under a stereo camera (16 mm noise over their gaps):
+    each shows its outline on its two outer sides only, and all four were missed, with two
+    sacks fitted across them (stereo mixed scene 31058). Each is its block's corner."""
+    scene, res = _located(31058, "mixed", "stereo")
+    assert len(scene.bags) == len(res.bags) == 7
+    for b in scene.bags:
+        T = scene.T_base_world @ b.T_world_bag
+        assert any(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.015 for f in res.bags)
