@@ -385,3 +385,24 @@ def test_touching_cartons_of_a_block_lost_in_noise_are_found_by_their_corners():
     for b in scene.bags:
         T = scene.T_base_world @ b.T_world_bag
         assert any(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.015 for f in res.bags)
+
+
+@pytest.mark.slow
+def test_a_lower_carton_between_taller_ones_is_found_beside_them():
+    """Cartons 0.15 m high in rows with 0.20 m ones, 2.8 m under a stereo camera (10 mm
+    noise over their gaps): a low one between two tall ones shows its outline on its ends
+    only and is found by the starts placed beside its found neighbours, which must stand on
+    its floor, not at its top's height (stereo carton scene 32036: two of them missed)."""
+    scene, res = _located(32036, "cartons", "stereo")
+    for i in (6, 8):
+        _one_within(scene, res, scene.bags[i], 0.1, 0.015)
+
+
+@pytest.mark.slow
+def test_a_carton_outlined_all_round_is_not_taken_by_a_larger_cut_footprint():
+    """A 0.30 x 0.25 carton beside the frame's border, its outline in view all round, and a
+    0.40 x 0.30 footprint over it running past one of its sides out of view: the larger one
+    scored better on its part in view, won, and was rejected by the free-space check, so
+    nothing was reported (structured-light carton scene 32015)."""
+    scene, res = _located(32015, "cartons", "structured_light")
+    _one_within(scene, res, scene.bags[1], 0.1, 0.01)

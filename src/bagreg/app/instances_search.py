@@ -990,6 +990,15 @@ def search(
 
         return inside(a, b) or inside(b, a)
 
+    def outlined_whole(r: Candidate) -> bool:
+        """Whether whole carton ``r`` shows its outline along all four sides: it lies in view
+        all round, and a cut footprint of another size over it, running past one of its sides
+        out of view, is not it."""
+        covers = side_covers.get((r.template, r.x, r.y, r.yaw))
+        if covers is None or cut_by_view(r, footprints[r.template], view):
+            return False
+        return outline_holds(covers, 4)
+
     def clashes(c: Candidate) -> bool:  # it slid onto a carton already kept
         fp = footprints[c.template]
         at = (np.array([c.x]), np.array([c.y]), np.array([c.yaw]))
@@ -1057,7 +1066,7 @@ def search(
                 cut = c_cut or cut_by_view(r, footprints[r.template], view)
                 if cut and not nearer_height(r, c) and not nearer_height(c, r):
                     ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
-                if better(r, c):
+                if better(r, c) or (c_cut and outlined_whole(r)):
                     c = r
             if not c_cut and not ambiguous:  # half of a larger template's top?
                 for r in extensions(c):
@@ -1083,7 +1092,11 @@ def search(
         out = []
         for (t, k), (m, _) in tops.items():
             fp = footprints[t]
-            if abs(k * fp.height - f.z_top) > 2 * top_band(fp.height):
+            # its top at f's, or its floor at f's: a smaller size beside f on the same floor
+            # (tops 5 cm apart, and out of each other's band)
+            off_top = abs(k * fp.height - f.z_top)
+            off_floor = abs((k - 1) * fp.height - (f.z_top - ff.height))
+            if min(off_top, off_floor) > 2 * top_band(fp.height):
                 continue
             free = m & ~blocked
             for turn in (0, 1):  # its length along f's length, or across
