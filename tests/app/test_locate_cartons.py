@@ -243,20 +243,39 @@ def test_cartons_in_a_nearer_plane_that_holds_cartons_do_not_count_for_a_farther
     def plane(offset):
         return SupportPlane(np.array([0.0, 0.0, -1.0]), offset, 0.1, [])
 
-    def carton(z_top, layer):
-        return Candidate(0, 0.0, 0.0, 0.0, z_top, layer, 0.5)
+    def carton(z_top, layer, template=0):
+        return Candidate(template, 0.0, 0.0, 0.0, z_top, layer, 0.5)
 
-    floor, deck = plane(2.0), plane(1.85)  # the deck 0.15 m over the floor
+    heights = [0.15, 0.20]
+    floor, deck = plane(2.0), plane(1.87)  # the deck 0.13 m over the floor
     on_deck = [carton(0.15, 1)] * 3
-    on_floor = [carton(0.30, 2)] * 3 + [carton(0.148, 1)] * 2  # 2 bare strips of the deck
+    # from the floor: the deck's cartons one carton high (their bottoms in the deck), two
+    # bare strips of the deck, a 0.15 m carton over the deck's 0.20 m one (its bottom 5 cm
+    # over the deck) and a carton on the floor beside the pallet
+    on_floor = [carton(0.28, 2)] * 3 + [carton(0.128, 1)] * 2 + [carton(0.33, 2), carton(0.2, 1)]
     tried = [(deck, None, None, SearchResult(on_deck, None, 0))]
     tried.append((floor, None, None, SearchResult(on_floor, None, 0)))
-    assert _held(floor, on_floor, tried) == 3 and _held(deck, on_deck, tried) == 3
+    assert _held(floor, on_floor, tried, heights) == 2
+    assert _held(deck, on_deck, tried, heights) == 3
     # a nearer plane that holds no carton (a sack's flat top) takes nothing from the deck's
     empty = [(plane(1.70), None, None, SearchResult([], None, 0)), tried[0]]
-    assert _held(deck, on_deck, empty) == 3
-    # a bottom-layer carton whose top is not at the deck's height counts
-    assert _held(floor, [carton(0.10, 1)], tried) == 1
+    assert _held(deck, on_deck, empty, heights) == 3
+    # a bottom-layer carton whose top is not at the deck's height counts, and so does one of
+    # the 0.20 m template standing on a carton out of sight, its bottom 7 cm over the deck
+    assert _held(floor, [carton(0.10, 1), carton(0.40, 2, template=1)], tried, heights) == 2
+
+
+@pytest.mark.slow
+def test_cartons_standing_in_a_nearer_deck_are_the_decks_not_the_floors():
+    """A mixed pallet's deck 0.13 m over the floor: from the floor, its 0.15 m cartons stand
+    one carton high, their bottoms in the deck, and with a 0.20 m carton on the floor where
+    a sack lies on the deck and a 0.15 m one over the deck's 0.20 m carton the floor's search
+    outnumbered the deck's and was chosen: two wrong poses, the sack missed (held-out
+    structured-light mixed scene 33015). Every package is found, each within 5 mm."""
+    scene, res = _located(33015, "mixed", "structured_light")
+    assert len(res.bags) == len(scene.bags) == 6
+    for bag in scene.bags:
+        _one_within(scene, res, bag, 0.1, 0.005 if bag.kind == "carton" else 0.01)
 
 
 @pytest.mark.slow

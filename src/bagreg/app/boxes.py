@@ -122,7 +122,8 @@ def find_cartons(
     # where farther planes could hold the packages as well, the one on which the search
     # finds the most cartons does (of as many, the nearest; ``_held``)
     tried = [search_on(sp) for sp in (support, *support.rivals)]
-    support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3].found, tried))
+    heights = [fp.height for fp in fps]
+    support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3].found, tried, heights))
     found = []
     # each carton looks only at the points in its x range (the frame's points sorted by x
     # once: 13 cartons' footprint tests over all of a frame's points took ~100 ms)
@@ -142,23 +143,36 @@ def find_cartons(
     return CartonSearch(found, support, res.considered)
 
 
-def _held(plane: SupportPlane, found: list[Candidate], tried: list[tuple]) -> int:
+def _held(
+    plane: SupportPlane, found: list[Candidate], tried: list[tuple], heights: list[float]
+) -> int:
     """The cartons a support plane's search found that count for it against the other
-    planes ``tried`` (``(plane, _, _, result)``): all but those of its bottom layer whose tops
-    lie in a nearer plane that holds cartons itself (``COPLANAR_TOP``). From the floor, a
-    pallet's deck as high as a carton (0.147 m under 0.15 m cartons) shows its bare strips
-    beside them as cartons of the floor: 11 cartons on the floor against the deck's 8, and
-    three of them were the deck (stereo mixed scene 27019). Such a strip is the nearer plane
-    as much as a carton top; a carton of a lower layer seen beside an upper one is too, and
-    is then not reported (a miss, where the strip was a wrong pose)."""
+    planes ``tried`` (``(plane, _, _, result)``), ``heights`` the templates' heights: all but
+    those that lie in a nearer plane holding cartons itself (``COPLANAR_TOP``), by their top
+    (a carton of its bottom layer) or by their bottom (one of a higher layer).
+
+    From the floor, a pallet's deck as high as a carton (0.147 m under 0.15 m cartons) shows
+    its bare strips beside them as cartons of the floor: 11 cartons on the floor against the
+    deck's 8, and three of them were the deck (stereo mixed scene 27019). Such a strip is the
+    nearer plane as much as a carton top; a carton of a lower layer seen beside an upper one
+    is too, and is then not reported (a miss, where the strip was a wrong pose). And the
+    deck's own cartons, seen from the floor, stand one carton high on cartons out of sight,
+    their bottoms in the deck: they are the deck's. A mixed pallet's deck 0.13 m over the
+    floor held its five cartons; the floor's search found four of them so (0.15 m cartons
+    as a second layer) and two wrong ones, a 0.20 m carton on the floor where a sack lies on
+    the deck and a 0.15 m one over the deck's 0.20 m carton, and was chosen (held-out
+    structured-light mixed scene 33015)."""
     nearer = [
         plane.offset - q.offset
         for q, _, _, r in tried
         if q.offset < plane.offset - COPLANAR_TOP and r.found
     ]
-    return sum(
-        1 for c in found if c.layer > 1 or all(abs(c.z_top - h) > COPLANAR_TOP for h in nearer)
-    )
+
+    def in_nearer(c: Candidate) -> bool:
+        z = c.z_top if c.layer == 1 else c.z_top - heights[c.template]
+        return any(abs(z - h) <= COPLANAR_TOP for h in nearer)
+
+    return sum(1 for c in found if not in_nearer(c))
 
 
 class CartonCheck(NamedTuple):
