@@ -719,10 +719,23 @@ def _own_top(
     return out
 
 
-def _free_fill(cand: Candidate, fp: Footprint, hm: HeightMap, free: np.ndarray) -> float:
-    """The fraction of ``cand``'s core (its footprint less ``CORE_MARGIN``) on ``free`` cells
-    (cells off the map count as not free)."""
-    return float(_cells(cand, hm, *_core_uv(fp, hm.cell)).read(free).mean())
+def _free_fills(
+    x: np.ndarray, y: np.ndarray, yaw: np.ndarray, fp: Footprint, hm: HeightMap, free: np.ndarray
+) -> np.ndarray:
+    """``(K,)`` the fraction of the core (the footprint less ``CORE_MARGIN``) of each of K
+    poses of footprint ``fp`` (centres ``x, y``, ``yaw``: ``(K,)``) on ``free`` cells (cells
+    off the map count as not free), all at once: a found carton's neighbours' starts."""
+    u, v = (a.ravel() for a in _core_uv(fp, hm.cell))
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    px = u * c - v * s + np.asarray(x)[:, None]  # as ``_cells``: (u, v) @ R + (x, y)
+    py = u * s + v * c + np.asarray(y)[:, None]
+    col = np.floor((px - hm.origin[0]) / hm.cell).astype(np.int64)
+    row = np.floor((py - hm.origin[1]) / hm.cell).astype(np.int64)
+    rows, cols = free.shape
+    ok = (row >= 0) & (col >= 0) & (row < rows) & (col < cols)
+    out = np.zeros(row.shape)
+    out[ok] = free[row[ok], col[ok]]
+    return out.mean(axis=1)
 
 
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
@@ -1098,7 +1111,7 @@ def search(
             off_floor = abs((k - 1) * fp.height - (f.z_top - ff.height))
             if min(off_top, off_floor) > 2 * top_band(fp.height):
                 continue
-            free = m & ~blocked
+            starts = []
             for turn in (0, 1):  # its length along f's length, or across
                 half_t = np.array([fp.length, fp.width])[[turn, 1 - turn]] / 2
                 for a, sign in ((0, 1), (0, -1), (1, 1), (1, -1)):  # f's side: its normal
@@ -1107,11 +1120,11 @@ def search(
                     for o in offs:
                         xy = [f.x, f.y] + sign * (f_half[a] + half_t[a] + NEIGHBOUR_GAP) * axes[a]
                         xy = xy + o * axes[1 - a]
-                        yaw = f.yaw + turn * np.pi / 2
-                        c = Candidate(t, float(xy[0]), float(xy[1]), yaw, k * fp.height, k, 0.0)
-                        fill = _free_fill(c, fp, hm, free)
-                        if fill >= NEIGHBOUR_FILL:
-                            out.append((fill, c.x, c.y, c.yaw, t, k))
+                        starts.append((float(xy[0]), float(xy[1]), f.yaw + turn * np.pi / 2))
+            x, y, yaw = np.array(starts).T
+            fill = _free_fills(x, y, yaw, fp, hm, m & ~blocked)
+            for j in np.flatnonzero(fill >= NEIGHBOUR_FILL):
+                out.append((fill[j], x[j], y[j], yaw[j], t, k))
         return np.array(out).reshape(-1, 6)
 
     examined_at = np.zeros(len(cands), dtype=int)  # how many were found when examined
