@@ -425,3 +425,13 @@ def test_a_carton_outlined_all_round_is_not_taken_by_a_larger_cut_footprint():
     nothing was reported (structured-light carton scene 32015)."""
     scene, res = _located(32015, "cartons", "structured_light")
     _one_within(scene, res, scene.bags[1], 0.1, 0.01)
+
+
+@pytest.mark.slow
+def test_a_carton_outlined_all_round_keeps_its_size_against_one_whose_end_is_out_of_view():
+    """A 0.30 x 0.25 carton by the frame's border: a 0.35 x 0.25 footprint over it, its far
+    end's strip out of view, scored better on its three sides in view (0.52 against 0.36 on
+    four) and was reported, 23 mm off; the true size's outline runs along all four sides,
+    the larger one's along half its far end, 24 mm in (structured-light carton scene 22002)."""
+    scene, res = _located(22002, "cartons", "structured_light")
+    _one_within(scene, res, scene.bags[7], 0.1, 0.005)

@@ -1012,6 +1012,24 @@ def search(
             return False
         return outline_holds(covers, 4)
 
+    def takes(r: Candidate, c: Candidate, c_cut: bool) -> bool:
+        """Whether rival ``r``, of another template, takes carton ``c`` (``c_cut``: cut by
+        the frame's border): a whole rival outlined all round takes a cut one; else the
+        template whose height is nearer its top; else the one outlined all round, where only
+        one is; else the better-scoring. (A 0.35 x 0.25 footprint over a 0.30 x 0.25 carton
+        by the frame's border, its far end's strip out of view, scored 0.52 on its three
+        sides in view against the true size's 0.36 on four; the true size's outline ran
+        along all four sides, the larger one's along 56% of its far end, 24 mm in: used
+        structured-light carton scene 22002.)"""
+        if c_cut and outlined_whole(r):
+            return True
+        if nearer_height(r, c) or nearer_height(c, r):
+            return nearer_height(r, c)
+        whole_r, whole_c = outlined_whole(r), outlined_whole(c)
+        if whole_r != whole_c:
+            return whole_r
+        return r.score > c.score
+
     def clashes(c: Candidate) -> bool:  # it slid onto a carton already kept
         fp = footprints[c.template]
         at = (np.array([c.x]), np.array([c.y]), np.array([c.yaw]))
@@ -1079,7 +1097,7 @@ def search(
                 cut = c_cut or cut_by_view(r, footprints[r.template], view)
                 if cut and not nearer_height(r, c) and not nearer_height(c, r):
                     ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
-                if better(r, c) or (c_cut and outlined_whole(r)):
+                if takes(r, c, c_cut):
                     c = r
             if not c_cut and not ambiguous:  # half of a larger template's top?
                 for r in extensions(c):
