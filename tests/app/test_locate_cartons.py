@@ -435,3 +435,15 @@ def test_a_carton_outlined_all_round_keeps_its_size_against_one_whose_end_is_out
     the larger one's along half its far end, 24 mm in (structured-light carton scene 22002)."""
     scene, res = _located(22002, "cartons", "structured_light")
     _one_within(scene, res, scene.bags[7], 0.1, 0.005)
+
+
+@pytest.mark.slow
+def test_the_deck_under_the_tops_is_searched_at_each_templates_height():
+    """A stereo camera 2.7 m over a mixed pallet whose deck its cartons hide: the floor scores
+    for the sack's crown, and the deck is inferred under the 0.15 m cartons' tops; the plane
+    0.20 m under them (the other template's height) scored as well, was the only one
+    searched, and six of seven cartons were missed (used stereo mixed scene 22039)."""
+    scene, res = _located(22039, "mixed", "stereo")
+    for bag in scene.bags:
+        if bag.kind == "carton":
+            _one_within(scene, res, bag, 0.1, 0.015)

@@ -129,6 +129,11 @@ def test_the_deck_inferred_under_the_tops_is_no_rival_of_the_deck_itself(rng):
     assert [r.offset for r in sp.rivals if r.inferred_from is not None] == [
         pytest.approx(2.77, abs=0.005)
     ]
+    # of two template heights, the plane under the tops at each is searched: the same tops
+    # count for either, and only the search tells which holds cartons (22039)
+    sp = choose_support(np.concatenate([floor, crowns, tops]), [0.15, 0.2], flat_tops=True)
+    inferred = sorted(r.offset for r in sp.rivals if r.inferred_from is not None)
+    assert inferred == [pytest.approx(2.77, abs=0.005), pytest.approx(2.82, abs=0.005)]
 
 
 def test_no_plane_in_a_noisy_cloud(rng):

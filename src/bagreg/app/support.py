@@ -575,13 +575,21 @@ def choose_support(
         # it (``find_cartons`` keeps the one holding most; nearer, it is the chosen deck
         # itself, 1-2 cm off where the cartons lean: 13 of the 60 stereo carton scenes of
         # 30000, each a search slower for nothing)
+        # Each template's height under the tops is a rival of its own: of a 0.15 m and a
+        # 0.20 m template, the plane 0.20 m under 0.15 m cartons' tops scores as well as the
+        # deck 0.15 m under them (the same tops count for either), and only the deck holds
+        # them (used stereo mixed scene 22039, 2.7 m up: the 0.20 m one was searched alone
+        # and six of seven cartons were missed)
         k = next((k for k, s in enumerate(scores) if s >= 0.0), None)
         if k is not None:
-            v_offset, v_score, under = inferred(k)
-            other = abs(v_offset - planes[j][1]) >= 0.5 * min(heights)
-            if v_offset <= far and v_score > scores[j] and other and apart_offset(v_offset):
-                n, d = planes[k]
-                rivals.append(SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d))
+            n, d = planes[k]
+            _, _, under = inferred(k)
+            for v_offset, v_score in sorted(under, key=lambda o: -o[1]):
+                other = abs(v_offset - planes[j][1]) >= 0.5 * min(heights)
+                if v_offset <= far and v_score > scores[j] and other and apart_offset(v_offset):
+                    rivals.append(
+                        SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
+                    )
     n, d = planes[j]
     if not flat_tops:  # a sack's seam plane is held on it: its height matters to the mm
         d = _refined_offset(sub, n, d, flattest)
