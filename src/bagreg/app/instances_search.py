@@ -729,8 +729,8 @@ def _free_fills(
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     px = u * c - v * s + np.asarray(x)[:, None]  # as ``_cells``: (u, v) @ R + (x, y)
     py = u * s + v * c + np.asarray(y)[:, None]
-    col = np.floor((px - hm.origin[0]) / hm.cell).astype(np.int64)
-    row = np.floor((py - hm.origin[1]) / hm.cell).astype(np.int64)
+    rc = hm.cell_of(np.column_stack([px.ravel(), py.ravel()]))
+    row, col = rc[:, 0].reshape(px.shape), rc[:, 1].reshape(px.shape)
     rows, cols = free.shape
     ok = (row >= 0) & (col >= 0) & (row < rows) & (col < cols)
     out = np.zeros(row.shape)
@@ -1023,12 +1023,11 @@ def search(
         structured-light carton scene 22002.)"""
         if c_cut and outlined_whole(r):
             return True
-        if nearer_height(r, c) or nearer_height(c, r):
-            return nearer_height(r, c)
-        whole_r, whole_c = outlined_whole(r), outlined_whole(c)
-        if whole_r != whole_c:
-            return whole_r
-        return r.score > c.score
+        if not nearer_height(r, c) and not nearer_height(c, r):
+            whole_r, whole_c = outlined_whole(r), outlined_whole(c)
+            if whole_r != whole_c:
+                return whole_r
+        return better(r, c)
 
     def clashes(c: Candidate) -> bool:  # it slid onto a carton already kept
         fp = footprints[c.template]

@@ -574,8 +574,8 @@ def choose_support(
         # scores better than the chosen plane and lies half a template's height or more from
         # it (``find_cartons`` keeps the one holding most; nearer, it is the chosen deck
         # itself, 1-2 cm off where the cartons lean: 13 of the 60 stereo carton scenes of
-        # 30000, each a search slower for nothing)
-        # Each template's height under the tops is a rival of its own: of a 0.15 m and a
+        # 30000, each a search slower for nothing). Each template's height under the tops
+        # is a rival of its own: of a 0.15 m and a
         # 0.20 m template, the plane 0.20 m under 0.15 m cartons' tops scores as well as the
         # deck 0.15 m under them (the same tops count for either), and only the deck holds
         # them (used stereo mixed scene 22039, 2.7 m up: the 0.20 m one was searched alone
