@@ -87,7 +87,11 @@ class HeightMap(NamedTuple):
 
     def cell_of(self, xy: np.ndarray) -> np.ndarray:
         """``(N, 2)`` integer ``(row, col)`` of support-frame points ``(N, 2)``."""
-        return np.floor((xy[:, ::-1] - self.origin[::-1]) / self.cell).astype(np.int64)
+        # column by column: NumPy's loops over a length-2 last axis are ~10x slower here
+        out = np.empty((len(xy), 2), dtype=np.int64)
+        out[:, 0] = np.floor((xy[:, 1] - self.origin[1]) / self.cell)
+        out[:, 1] = np.floor((xy[:, 0] - self.origin[0]) / self.cell)
+        return out
 
 
 class Footprint(NamedTuple):
@@ -124,7 +128,8 @@ class Candidate(NamedTuple):
 
     def top_height(self, xy: np.ndarray) -> np.ndarray:
         """``(N,)`` the height of its top's plane over support-frame points ``(N, 2)``."""
-        return self.z_top + (xy - [self.x, self.y]) @ np.asarray(self.slope)
+        sx, sy = self.slope
+        return self.z_top + ((xy[:, 0] - self.x) * sx + (xy[:, 1] - self.y) * sy)
 
     def resting_top(self, fp: Footprint) -> float:
         """The height its top's centre has when, leaning at its ``slope``, it rests on its
@@ -143,8 +148,8 @@ class Candidate(NamedTuple):
         """``(N,)`` bool: which support-frame points ``(N, 2)`` lie in its footprint grown by
         ``margin``."""
         c, s = np.cos(self.yaw), np.sin(self.yaw)
-        d = xy - np.array([self.x, self.y])
-        u, v = d @ np.array([c, s]), d @ np.array([-s, c])
+        dx, dy = xy[:, 0] - self.x, xy[:, 1] - self.y  # by column, as ``HeightMap.cell_of``
+        u, v = dx * c + dy * s, dy * c - dx * s
         return (np.abs(u) <= fp.length / 2 + margin) & (np.abs(v) <= fp.width / 2 + margin)
 
 

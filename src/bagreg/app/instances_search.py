@@ -161,16 +161,16 @@ def overlapping(
     do not count): the separating axis test."""
     ha = np.array([fp.length / 2, fp.width / 2]) - shrink
     hb = np.maximum(half - shrink, 0.0)
-    ua = np.array([np.cos(cand.yaw), np.sin(cand.yaw)])
-    va = np.array([-ua[1], ua[0]])
-    ub = np.stack([np.cos(yaw), np.sin(yaw)], axis=1)
-    vb = np.stack([-ub[:, 1], ub[:, 0]], axis=1)
-    d = np.stack([x - cand.x, y - cand.y], axis=1)
+    # vectors as (x, y) component pairs: NumPy's loops over a length-2 axis are slow
+    ca, sa = np.cos(cand.yaw), np.sin(cand.yaw)
+    cb, sb = np.cos(yaw), np.sin(yaw)
+    ua, va, ub, vb = (ca, sa), (-sa, ca), (cb, sb), (-sb, cb)
+    d = (x - cand.x, y - cand.y)
     sep = np.zeros(len(x), dtype=bool)
-    for axis in (np.broadcast_to(ua, ub.shape), np.broadcast_to(va, ub.shape), ub, vb):
+    for axis in (ua, va, ub, vb):
 
-        def proj(v: np.ndarray, axis: np.ndarray = axis) -> np.ndarray:
-            return np.abs((v * axis).sum(axis=1))
+        def proj(v: tuple, axis: tuple = axis) -> np.ndarray:
+            return np.abs(v[0] * axis[0] + v[1] * axis[1])
 
         reach = ha[0] * proj(ua) + ha[1] * proj(va) + hb[:, 0] * proj(ub) + hb[:, 1] * proj(vb)
         sep |= proj(d) > reach
@@ -241,10 +241,12 @@ class _Cells(NamedTuple):
 def _cells(cand: Candidate, hm: HeightMap, u: np.ndarray, v: np.ndarray) -> _Cells:
     """The cells of ``hm`` under footprint points ``u, v`` of ``cand``'s pose."""
     c, s = np.cos(cand.yaw), np.sin(cand.yaw)
-    R = np.array([[c, s], [-s, c]])  # footprint (u, v) -> support (x, y): p = (u, v) @ R
-    xy = np.stack([u.ravel(), v.ravel()], axis=1) @ R + [cand.x, cand.y]
+    u, v = u.ravel(), v.ravel()  # footprint (u, v) -> support (x, y), by column
+    xy = np.empty((len(u), 2))
+    xy[:, 0], xy[:, 1] = u * c - v * s + cand.x, u * s + v * c + cand.y
     rc = hm.cell_of(xy)
-    ok = (rc >= 0).all(axis=1) & (rc[:, 0] < hm.height.shape[0]) & (rc[:, 1] < hm.height.shape[1])
+    r, col = rc[:, 0], rc[:, 1]
+    ok = (r >= 0) & (col >= 0) & (r < hm.height.shape[0]) & (col < hm.height.shape[1])
     return _Cells(rc[ok], ok)
 
 
@@ -280,15 +282,23 @@ def window(hm: HeightMap, x: float, y: float, half: float) -> Window:
     hi = np.minimum(hm.cell_of(np.array([[x + half, y + half]]))[0] + 1, hm.height.shape)
     hi = np.maximum(hi, lo)
     i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
-    xy = hm.origin + (np.stack([j.ravel(), i.ravel()], axis=1) + 0.5) * hm.cell
+    xy = _centres(hm, i.ravel(), j.ravel())
     index = (slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1])))
     return Window(index, xy, (int(hi[0] - lo[0]), int(hi[1] - lo[1])))
 
 
+def _centres(hm: HeightMap, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """``(K, 2)`` support-frame centres of ``hm``'s cells at rows ``i``, columns ``j``
+    (filled by column, as ``HeightMap.cell_of`` reads them)."""
+    xy = np.empty((len(i), 2))
+    xy[:, 0] = hm.origin[0] + (j + 0.5) * hm.cell
+    xy[:, 1] = hm.origin[1] + (i + 0.5) * hm.cell
+    return xy
+
+
 def _cell_centres(hm: HeightMap, mask: np.ndarray) -> TopCells:
     i, j = np.nonzero(mask)
-    xy = hm.origin + (np.stack([j, i], axis=1) + 0.5) * hm.cell
-    return TopCells(xy, hm.height[i, j])
+    return TopCells(_centres(hm, i, j), hm.height[i, j])
 
 
 class Gradients(NamedTuple):
@@ -365,7 +375,8 @@ def refine(
     if regions is not None and not cut:
         start = _region_start(cand, fp, hm, regions)
         fixed_yaw, cand = start is not cand, start
-    near = np.hypot(*(cells.xy - [cand.x, cand.y]).T) <= np.hypot(fp.length, fp.width) / 2 + 0.05
+    reach = np.hypot(fp.length, fp.width) / 2 + 0.05
+    near = np.hypot(cells.xy[:, 0] - cand.x, cells.xy[:, 1] - cand.y) <= reach
     xy, z = cells.xy[near], cells.z[near]
     yaw0, lim = cand.yaw, np.radians(REFINE_YAW)
     inside = cand.contains(xy, fp)
@@ -378,7 +389,7 @@ def refine(
         if inside.sum() < 10:
             return cand
         if not cut:
-            cx, cy = xy[inside].mean(axis=0)
+            cx, cy = xy[inside, 0].mean(), xy[inside, 1].mean()
             cand = cand._replace(x=float(cx), y=float(cy))
         cand = _top_plane(cand, xy[inside], z[inside])
         if fixed_yaw:  # the region's own yaw: the edges' gradients would only blur it
@@ -729,8 +740,9 @@ def _free_fills(
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     px = u * c - v * s + np.asarray(x)[:, None]  # as ``_cells``: (u, v) @ R + (x, y)
     py = u * s + v * c + np.asarray(y)[:, None]
-    rc = hm.cell_of(np.column_stack([px.ravel(), py.ravel()]))
-    row, col = rc[:, 0].reshape(px.shape), rc[:, 1].reshape(px.shape)
+    # as ``HeightMap.cell_of``, on the (K, M) grids
+    row = np.floor((py - hm.origin[1]) / hm.cell).astype(np.int64)
+    col = np.floor((px - hm.origin[0]) / hm.cell).astype(np.int64)
     rows, cols = free.shape
     ok = (row >= 0) & (col >= 0) & (row < rows) & (col < cols)
     out = np.zeros(row.shape)
@@ -749,11 +761,15 @@ def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
     for _ in range(2):
         if keep.sum() < 10:
             break
-        a = np.column_stack([xy[keep] - [cand.x, cand.y], np.ones(int(keep.sum()))])
+        dx, dy, zk = xy[keep, 0] - cand.x, xy[keep, 1] - cand.y, z[keep]
+        sxx, sxy, syy, sx1, sy1 = dx @ dx, dx @ dy, dy @ dy, dx.sum(), dy.sum()
+        ata = np.array([[sxx, sxy, sx1], [sxy, syy, sy1], [sx1, sy1, float(len(zk))]])
+        atz = np.array([dx @ zk, dy @ zk, zk.sum()])
         try:  # the normal equations: a 3 x 3 solve, ~5x faster than lstsq's SVD here
-            sx, sy, z0 = np.linalg.solve(a.T @ a, a.T @ z[keep])
+            sx, sy, z0 = np.linalg.solve(ata, atz)
         except np.linalg.LinAlgError:  # the cells on one line
-            sx, sy, z0 = np.linalg.lstsq(a, z[keep], rcond=None)[0]
+            a = np.column_stack([dx, dy, np.ones(len(zk))])
+            sx, sy, z0 = np.linalg.lstsq(a, zk, rcond=None)[0]
         if np.hypot(sx, sy) > np.tan(np.radians(MAX_TILT_DEG)):
             return cand._replace(z_top=float(np.median(z)), slope=(0.0, 0.0))
         cand = cand._replace(z_top=float(z0), slope=(float(sx), float(sy)))
