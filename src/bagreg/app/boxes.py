@@ -200,6 +200,29 @@ class FreeSpace(Protocol):
     def free_space(self, points: np.ndarray, margin: float) -> tuple[float, float]: ...
 
 
+class TemplateParts(NamedTuple):
+    """What ``check_carton`` reads of a box template, made once per template
+    (``template_parts``): a k-d tree of its points, its bottom face's points, and its top
+    face's less its rounded edges (all of the top where that leaves fewer than 10)."""
+
+    tree: object  # scipy.spatial.cKDTree of spec.points
+    bottom: np.ndarray
+    upper: np.ndarray
+
+
+def template_parts(spec: TemplateSpec) -> TemplateParts:
+    from scipy.spatial import cKDTree
+
+    z = spec.points[:, 2]
+    bottom = spec.points[z <= z.min() + 1e-6]
+    upper = spec.points[z >= z.max() - 1e-6]
+    inner = (np.abs(upper[:, 0]) <= spec.length / 2 - ROUNDED_EDGE) & (
+        np.abs(upper[:, 1]) <= spec.width / 2 - ROUNDED_EDGE
+    )
+    upper = upper[inner] if inner.sum() >= 10 else upper
+    return TemplateParts(cKDTree(spec.points), bottom, upper)
+
+
 def check_carton(
     carton: FoundCarton,
     spec: TemplateSpec,
@@ -207,14 +230,17 @@ def check_carton(
     limits: CartonLimits,
     support: SupportPlane | None = None,
     noise: float = 0.0,
+    parts: TemplateParts | None = None,
 ) -> CartonCheck:
     """``locate``'s acceptance checks on one carton found by the search. ``support``: the
     plane it stands on (in view), which its bottom may not reach far below (``SUNK``;
-    ``noise``: the depth noise measured on it)."""
+    ``noise``: the depth noise measured on it). ``parts``: ``template_parts(spec)``, made
+    here when not given (once per template for a frame's cartons)."""
     from scipy.spatial import cKDTree
 
+    parts = template_parts(spec) if parts is None else parts
     if support is not None:
-        bottom = spec.points[spec.points[:, 2] <= spec.points[:, 2].min() + 1e-6]
+        bottom = parts.bottom
         T = carton.T_camera_bag
         sunk = -float(support.signed_distance(bottom @ T[:3, :3].T + T[:3, 3]).min())
         if sunk > max(SUNK, SUNK_NOISE * noise):
@@ -235,7 +261,7 @@ def check_carton(
     obs = obs @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]
     if len(obs) < 3:
         return CartonCheck(0.0, float("inf"), 0.0, 0.0, 0.0, "confidence", "no points")
-    d, _ = cKDTree(spec.points).query(obs)
+    d, _ = parts.tree.query(obs)
     inl = d <= limits.inlier_distance
     conf = float(inl.mean())
     rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
@@ -245,13 +271,10 @@ def check_carton(
     # seen edge-on from above, are where depth cameras drop out (shadows, grazing angles),
     # and there the camera sees the deck through them; and rays over a rounded edge's far
     # side, seen obliquely, pass over the carton to the deck
-    upper = spec.points[spec.points[:, 2] >= spec.points[:, 2].max() - 1e-6]
-    inner = (np.abs(upper[:, 0]) <= spec.length / 2 - ROUNDED_EDGE) & (
-        np.abs(upper[:, 1]) <= spec.width / 2 - ROUNDED_EDGE
-    )
-    upper = upper[inner] if inner.sum() >= 10 else upper
     T = carton.T_camera_bag
-    hidden, seen = depth_index.free_space(upper @ T[:3, :3].T + T[:3, 3], limits.free_space_margin)
+    hidden, seen = depth_index.free_space(
+        parts.upper @ T[:3, :3].T + T[:3, 3], limits.free_space_margin
+    )
     out = CartonCheck(conf, rmse, coverage, hidden, seen)
     if coverage < limits.min_coverage:
         return out._replace(
@@ -345,10 +368,11 @@ def locate_cartons(
     # a support inferred under the tops (the deck out of sight) says nothing of how low their
     # bottoms are
     in_view = res.support if res.support.inferred_from is None else None
+    parts = {k: template_parts(specs[k]) for k in {c.spec for c in res.cartons}}
     for i, c in enumerate(res.cartons):
         spec = specs[c.spec]
         claimed |= c.candidate.contains(xy, footprint_of(spec), POINT_MARGIN)
-        ch = check_carton(c, spec, depth_index, limits, in_view, noise)
+        ch = check_carton(c, spec, depth_index, limits, in_view, noise, parts[c.spec])
         T = T_frame_camera @ c.T_camera_bag
         if ch.check:
             rejected.append(Rejected(i, len(c.points), ch.confidence, ch.reason, ch.check, T))
