@@ -99,3 +99,21 @@ def test_farthest_point_indices_invariance():
     R = torch.linalg.qr(torch.randn(3, 3))[0]
     moved = x @ R.T + torch.tensor([1.0, -2.0, 0.5])
     assert set(L.farthest_point_indices(moved, 20)[0].tolist()) == set(idx[0].tolist())
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16, torch.float64])
+def test_gather_max_ties_go_to_the_first_neighbour_and_no_grad_values_match(dtype):
+    """The compiled kernel's argmax (two passes: the max, then the first neighbour equal to
+    it) is the torch fallback's on features full of ties, and its values-only path (taken
+    without gradients) gives the reference's values."""
+    if L._extension() is None:
+        pytest.skip("the gather-max extension cannot be built here")
+    torch.manual_seed(1)
+    f = (torch.randint(-3, 4, (2, 300, 40)).float() / 2).to(dtype)  # 7 values: many ties
+    idx = torch.randint(0, 300, (2, 300, 12))
+    offs = (idx + torch.arange(2)[:, None, None] * 300).reshape(-1, 12)
+    val, arg = L._extension().forward(f.reshape(-1, 40), offs)
+    val_t, arg_t = L._forward_torch(f.reshape(-1, 40), offs)
+    assert torch.equal(val, val_t) and torch.equal(arg, arg_t)
+    with torch.no_grad():
+        assert torch.equal(L.gather_max(f, idx), L.gather_max_reference(f, idx))

@@ -128,8 +128,17 @@ class _GatherMax(torch.autograd.Function):
 
 def gather_max(feats: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """Max over each point's neighbours: ``feats`` ``(B, N, C)``, ``idx`` ``(B, M, k)`` ->
-    ``(B, M, C)``."""
-    return _GatherMax.apply(feats, idx)
+    ``(B, M, C)``. Where no gradient is wanted (inference), the compiled kernel skips the
+    argmax the backward needs (~2x faster)."""
+    if torch.is_grad_enabled() and feats.requires_grad:
+        return _GatherMax.apply(feats, idx)
+    ext = _extension() if feats.device.type == "cpu" else None
+    if ext is None:
+        return _GatherMax.apply(feats, idx)
+    B, N, C = feats.shape
+    M, k = idx.shape[1:]
+    offs = (idx + torch.arange(B, device=idx.device)[:, None, None] * N).reshape(B * M, k)
+    return ext.values(feats.reshape(B * N, C), offs).view(B, M, C)
 
 
 def gather_max_reference(feats: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
