@@ -37,3 +37,27 @@ def test_100_fpfh_registrations_each_print_clean_json(capfd):
     assert len(lines) == 100
     assert [json.loads(ln)["method"] for ln in lines] == ["ransac", "fgr"] * 50
     assert "Open3D WARNING" in err  # the warnings were printed: on stderr
+
+
+def test_a_quiet_block_imports_open3d_only_when_used_and_quiets_it_then():
+    """Importing Open3D costs ~1 s; a command that never uses it (cartons alone) does not
+    pay it for the quiet block, and Open3D imported inside one is at errors-only verbosity
+    until the block ends, then at its own default again (Info). (In a fresh process: this one
+    may have imported Open3D already.)"""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+from bagreg.stdio import import_open3d, stdout_to_stderr
+with stdout_to_stderr(quiet_open3d=True):
+    pass
+print("imported" if "open3d" in sys.modules else "not imported")
+with stdout_to_stderr(quiet_open3d=True):
+    o3d = import_open3d()
+    inside = o3d.utility.get_verbosity_level()
+after = o3d.utility.get_verbosity_level()
+print(inside == o3d.utility.VerbosityLevel.Error, after == o3d.utility.VerbosityLevel.Info)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["not", "imported", "True", "True"]

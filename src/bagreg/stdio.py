@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import importlib.util
 import os
 import sys
+import threading
 from collections.abc import Iterator
 
 
@@ -26,19 +26,48 @@ def _flush_c_stdio() -> None:
         pass
 
 
-@contextlib.contextmanager
-def _open3d_errors_only() -> Iterator[None]:
-    if importlib.util.find_spec("open3d") is None:
-        yield
-        return
+#: how many quiet blocks (``stdout_to_stderr(quiet_open3d=True)``) are open, and Open3D's
+#: verbosity before the outermost one lowered it (``None``: not lowered)
+_quiet_blocks = 0
+_saved_level = None
+_quiet_lock = threading.Lock()
+
+
+def import_open3d():
+    """Open3D, imported where it is used: importing it takes ~1 s here (much of it for its
+    plotting), which a command that never needs it (cartons alone) should not pay. Inside a
+    quiet block it comes at errors-only verbosity."""
     import open3d as o3d
 
-    before = o3d.utility.get_verbosity_level()
-    o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+    with _quiet_lock:
+        _lower(o3d)
+    return o3d
+
+
+def _lower(o3d) -> None:
+    global _saved_level
+    if _quiet_blocks and _saved_level is None:
+        _saved_level = o3d.utility.get_verbosity_level()
+        o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+
+
+@contextlib.contextmanager
+def _open3d_errors_only() -> Iterator[None]:
+    """Open3D at errors-only verbosity while inside: now if it is imported, else when
+    ``import_open3d()`` first imports it; restored when the outermost block ends."""
+    global _quiet_blocks, _saved_level
+    with _quiet_lock:
+        _quiet_blocks += 1
+        if "open3d" in sys.modules:
+            _lower(sys.modules["open3d"])
     try:
         yield
     finally:
-        o3d.utility.set_verbosity_level(before)
+        with _quiet_lock:
+            _quiet_blocks -= 1
+            if _quiet_blocks == 0 and _saved_level is not None:
+                sys.modules["open3d"].utility.set_verbosity_level(_saved_level)
+                _saved_level = None
 
 
 @contextlib.contextmanager

@@ -13,10 +13,11 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from bagreg.methods.base import Alignment, PreparedTemplate, RegistrationMethod, median_spacing
+from bagreg.stdio import import_open3d
 
 
 def _o3d_cloud(points: np.ndarray):  # -> open3d.geometry.PointCloud
-    import open3d as o3d
+    o3d = import_open3d()
 
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
 
@@ -76,7 +77,7 @@ class ICP(RegistrationMethod):
         return ("icp", self.point_to_plane, self.normal_neighbours)
 
     def _build_state(self, template: np.ndarray) -> IcpTarget:
-        import open3d as o3d
+        o3d = import_open3d()
 
         tmpl = _o3d_cloud(template)
         if self.point_to_plane:
@@ -100,7 +101,7 @@ class ICP(RegistrationMethod):
     def _icp(
         self, source: np.ndarray, template: np.ndarray, target: IcpTarget, init: np.ndarray | None
     ) -> Alignment:
-        import open3d as o3d
+        o3d = import_open3d()
 
         reg = o3d.pipelines.registration
         if self.point_to_plane:
@@ -136,7 +137,7 @@ class ICPPointToPlane(ICP):
 def fpfh_features(points: np.ndarray, voxel: float):  # -> (o3d PointCloud, o3d Feature)
     """Voxel-downsampled cloud with normals and its FPFH descriptors (Open3D), with the
     radii of Open3D's global registration example: normals at 2 voxels, FPFH at 5."""
-    import open3d as o3d
+    o3d = import_open3d()
 
     pc = _o3d_cloud(points).voxel_down_sample(voxel)
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(2.0 * voxel, 30))
@@ -182,7 +183,7 @@ class FGR(FeatureMethod):
     def _align(
         self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
     ) -> Alignment:
-        import open3d as o3d
+        o3d = import_open3d()
 
         o3d.utility.random.seed(self.seed)
         voxel, (src, fs), (tmpl, ft) = self._features(source, template)
@@ -219,7 +220,7 @@ class RANSAC(FeatureMethod):
     def _align(
         self, source: np.ndarray, template: np.ndarray, init: np.ndarray | None
     ) -> Alignment:
-        import open3d as o3d
+        o3d = import_open3d()
 
         o3d.utility.random.seed(self.seed)
         voxel, (src, fs), (tmpl, ft) = self._features(source, template)

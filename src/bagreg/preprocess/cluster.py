@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bagreg.errors import BagregError
+from bagreg.stdio import import_open3d
 
 
 def euclidean_cluster_labels(points: np.ndarray, eps: float) -> np.ndarray:
@@ -31,7 +32,7 @@ def euclidean_cluster_labels(points: np.ndarray, eps: float) -> np.ndarray:
 
 def dbscan_labels(points: np.ndarray, eps: float, min_points: int) -> np.ndarray:
     """DBSCAN (Open3D) labels ``(N,)``; -1 marks noise."""
-    import open3d as o3d
+    o3d = import_open3d()
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     return np.asarray(pc.cluster_dbscan(eps, min_points, print_progress=False), dtype=np.int64)

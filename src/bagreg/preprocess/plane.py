@@ -7,6 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from bagreg.errors import BagregError
+from bagreg.stdio import import_open3d
 
 
 class PlaneFit(NamedTuple):
@@ -61,7 +62,7 @@ def segment_plane(
         raise BagregError(f"plane segmentation needs at least 3 points, got {N}")
     rng = np.random.default_rng(seed)
     if backend == "open3d":
-        import open3d as o3d
+        o3d = import_open3d()
 
         o3d.utility.random.seed(seed)
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))

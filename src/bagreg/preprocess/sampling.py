@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from bagreg.errors import BagregError
+from bagreg.stdio import import_open3d
 
 
 def voxel_downsample(
@@ -27,7 +28,7 @@ def voxel_downsample(
         empty = points.reshape(0, 3)
         return (empty, np.zeros(0, dtype=np.int64)) if return_inverse else empty
     if backend == "open3d":
-        import open3d as o3d
+        o3d = import_open3d()
 
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
         return np.asarray(pc.voxel_down_sample(voxel).points)
@@ -83,7 +84,7 @@ def farthest_point_sampling(
         return farthest_point_sampling_reference(points, n, start)
     if backend != "open3d":
         raise BagregError(f"unknown FPS backend {backend!r}; use open3d or numpy")
-    import open3d as o3d
+    o3d = import_open3d()
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     sub = np.asarray(pc.farthest_point_down_sample(n, start).points)
