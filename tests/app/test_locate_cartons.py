@@ -447,3 +447,13 @@ def test_the_deck_under_the_tops_is_searched_at_each_templates_height():
     for bag in scene.bags:
         if bag.kind == "carton":
             _one_within(scene, res, bag, 0.1, 0.015)
+
+
+@pytest.mark.slow
+def test_a_smaller_size_over_a_carton_with_an_open_end_gives_way_to_the_larger():
+    """A 0.25 x 0.18 footprint was kept over a 0.30 x 0.20 carton whose end toward its
+    neighbour shows no outline (one inset for all: the smaller fits), and no larger template
+    was tried across that end: the larger is 1 cm wider each side, and only templates within
+    5 mm were (stereo carton scene 34023, 1.15 m from the camera)."""
+    scene, res = _located(34023, "cartons", "stereo")
+    _one_within(scene, res, scene.bags[1], 0.1, 0.01)

@@ -142,9 +142,15 @@ HEIGHT_APART = 0.02
 #: may be half of a larger template's top: two 0.40 x 0.30 footprints tile a 0.60 x 0.40 one,
 #: the inner side of either on a flat top (structured-light mixed scene 23048, where both
 #: halves were reported and the 0.60 x 0.40 carton was not). Each other template whose
-#: footprint holds it, its other side within this (metres) of the carton's, is placed across
-#: that side, flush with its other three, and competes as a rival
+#: footprint holds it, its other side within ``EXTEND_KEEP`` (metres) of the carton's, is
+#: placed across that side, flush with its far side and centred on the other two, and
+#: competes as a rival
 EXTEND_TOL = 0.01
+#: ... within this: up to a centimetre either side (``OUTLINE_SIZE_TOL``: the outline fit
+#: takes one inset for all where a side shows no outline, so a footprint that much narrower
+#: each side fits a larger carton's outline as well; a 0.25 x 0.18 footprint kept over a
+#: 0.30 x 0.20 carton whose end shows no outline, stereo carton scene 34023)
+EXTEND_KEEP = 2 * OUTLINE_SIZE_TOL + 0.004
 
 
 def overlapping(
@@ -979,7 +985,7 @@ def search(
                 du = (fp.length, fp.width)[turn] / 2 - fc.length / 2
                 dv = (fp.width, fp.length)[turn] / 2 - fc.width / 2
                 for axis, grow, keep in ((0, du, dv), (1, dv, du)):
-                    if grow >= EXTEND_TOL and abs(keep) <= EXTEND_TOL / 2:
+                    if grow >= EXTEND_TOL and abs(keep) <= EXTEND_KEEP / 2:
                         grows.append((t, turn, axis, grow))
         covers = side_covers.get((c.template, c.x, c.y, c.yaw))
         if not grows or covers is None:
