@@ -146,7 +146,7 @@ HEIGHT_APART = 0.02
 #: placed across that side, flush with its far side and centred on the other two, and
 #: competes as a rival
 EXTEND_TOL = 0.01
-#: ... within this: up to a centimetre either side (``OUTLINE_SIZE_TOL``: the outline fit
+#: ... within this: a centimetre either side and 2 mm more (``OUTLINE_SIZE_TOL``: the outline fit
 #: takes one inset for all where a side shows no outline, so a footprint that much narrower
 #: each side fits a larger carton's outline as well; a 0.25 x 0.18 footprint kept over a
 #: 0.30 x 0.20 carton whose end shows no outline, stereo carton scene 34023)

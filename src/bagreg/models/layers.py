@@ -94,20 +94,26 @@ def _forward_torch(flat: torch.Tensor, offs: torch.Tensor) -> tuple[torch.Tensor
     return val, arg
 
 
+def _flat(feats: torch.Tensor, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``feats`` ``(B, N, C)`` as ``(B N, C)`` rows and ``idx`` ``(B, M, k)`` as ``(B M, k)``
+    offsets into them, for the kernels."""
+    B, N, C = feats.shape
+    offs = idx + torch.arange(B, device=idx.device)[:, None, None] * N
+    return feats.reshape(B * N, C), offs.reshape(-1, idx.shape[2])
+
+
 class _GatherMax(torch.autograd.Function):
     """``out[b, i, c] = max_j feats[b, idx[b, i, j], c]``; backward scatters to the argmax only."""
 
     @staticmethod
     def forward(ctx, feats: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         B, N, C = feats.shape
-        M, k = idx.shape[1:]
-        offs = (idx + torch.arange(B, device=idx.device)[:, None, None] * N).reshape(B * M, k)
-        flat = feats.reshape(B * N, C)
+        flat, offs = _flat(feats, idx)
         ext = _extension() if feats.device.type == "cpu" else None
         val, arg = ext.forward(flat, offs) if ext is not None else _forward_torch(flat, offs)
         ctx.save_for_backward(offs, arg)
         ctx.shape = (B, N, C)
-        return val.view(B, M, C)
+        return val.view(B, idx.shape[1], C)
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):  # type: ignore[override]
@@ -135,10 +141,7 @@ def gather_max(feats: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     ext = _extension() if feats.device.type == "cpu" else None
     if ext is None:
         return _GatherMax.apply(feats, idx)
-    B, N, C = feats.shape
-    M, k = idx.shape[1:]
-    offs = (idx + torch.arange(B, device=idx.device)[:, None, None] * N).reshape(B * M, k)
-    return ext.values(feats.reshape(B * N, C), offs).view(B, M, C)
+    return ext.values(*_flat(feats, idx)).view(*idx.shape[:2], feats.shape[2])
 
 
 def gather_max_reference(feats: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
