@@ -457,3 +457,41 @@ def test_a_smaller_size_over_a_carton_with_an_open_end_gives_way_to_the_larger()
     5 mm were (stereo carton scene 34023, 1.15 m from the camera)."""
     scene, res = _located(34023, "cartons", "stereo")
     _one_within(scene, res, scene.bags[1], 0.1, 0.01)
+
+
+def test_a_cartons_cli_call_does_not_import_torch(tmp_path):
+    """``bagreg locate`` of cartons needs no network: its call (a depth PNG, the hand-eye, the
+    pallet's ROI) does not import torch, whose import alone (~1.3 s here) took longer than
+    the search. The cartons it reports are the in-process call's."""
+    from bagreg.app.support import parse_roi
+    from bagreg.io.depth import read_depth_image, write_depth_png
+
+    scene = render(14)
+    write_depth_png(tmp_path / "f.png", scene.depth)
+    k = scene.intrinsics
+    intr = {f: getattr(k, f) for f in ("width", "height", "fx", "fy", "cx", "cy", "depth_scale")}
+    (tmp_path / "k.json").write_text(json.dumps(intr))
+    (tmp_path / "he.json").write_text(json.dumps({"T_base_camera": scene.T_base_camera.tolist()}))
+    roi, specs = "-0.02,1.75,-0.02,1.45", "box:0.4x0.3x0.2,box:0.6x0.4x0.25"
+    args = [str(tmp_path / "f.png"), "--template", specs, "--intrinsics", str(tmp_path / "k.json")]
+    args += ["--hand-eye", str(tmp_path / "he.json"), "--roi", roi, "--json"]
+    code = f"""
+import runpy, sys
+sys.argv = ["bagreg", "locate", *{args!r}]
+try:
+    runpy.run_module("bagreg.cli", run_name="__main__")
+except SystemExit as e:
+    assert not e.code, e.code
+print("torch imported" if "torch" in sys.modules else "no torch", file=sys.stderr)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.strip().splitlines()[-1] == "no torch"
+    got = json.loads(r.stdout)["bags"]
+    pts = read_depth_image(tmp_path / "f.png", k).points
+    ref = locate(
+        pts, specs, scene.T_base_camera, LocateConfig(roi=tuple(parse_roi(roi).as_list()[:4]))
+    )
+    assert len(got) == len(ref.bags) >= 10
+    key = sorted(tuple(np.round(b.T_frame_bag[:2, 3], 4)) for b in ref.bags)
+    assert sorted(tuple(np.round(b["position"][:2], 4)) for b in got) == key

@@ -58,3 +58,76 @@ def test_rigidity_check_and_identity():
     assert not is_rigid_transform(reflect)
     I = identity(2, 3)
     assert isinstance(I, torch.Tensor) and I.shape == (2, 3, 4, 4)
+
+
+def test_numpy_and_torch_give_the_same_rotations_and_transforms():
+    """Each function is written once for both array kinds (``geometry._array.ops``): numpy
+    in runs NumPy, torch in runs torch; the two agree to round-off, for batched and single
+    inputs, and the torch one keeps its gradient (finite at the identity and at 180 deg)."""
+    from bagreg import geometry as g
+
+    rng = np.random.default_rng(7)
+    q = rng.normal(size=(64, 4))
+    q[0], q[1] = [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]  # 180 degrees, the identity
+    t, pts = rng.normal(size=(64, 3)), rng.normal(size=(64, 5, 3))
+    rv, ang = rng.normal(size=(64, 3)), rng.uniform(-180, 180, (64, 3))
+    rv[0] = 0.0
+    R = g.quaternion_to_matrix(q)
+    T = g.make_transform(R, t)
+    calls = {
+        "quaternion_to_matrix": (q,),
+        "matrix_to_quaternion": (R,),
+        "quaternion_multiply": (q, q[::-1].copy()),
+        "quaternion_conjugate": (q,),
+        "quaternion_apply": (q, pts),
+        "euler_to_matrix": (ang, "ZYX"),
+        "matrix_to_euler": (R, "xyz"),
+        "axis_angle_to_matrix": (rv,),
+        "matrix_to_axis_angle": (R,),
+        "rotation_angle": (R,),
+        "skew": (rv,),
+        "is_rotation_matrix": (R,),
+        "make_transform": (R, t),
+        "inverse": (T,),
+        "apply": (T, pts),
+        "compose": (T, T[::-1].copy()),
+        "is_rigid_transform": (T,),
+        "transform_to_quaternion": (T,),
+        "transform_from_quaternion": (q, t),
+    }
+    for name, args in calls.items():
+        fn = getattr(g, name)
+        for sl in (slice(None), 3):  # batched, and one
+            a_np = [a[sl] if isinstance(a, np.ndarray) else a for a in args]
+            a_t = [torch.from_numpy(a) if isinstance(a, np.ndarray) else a for a in a_np]
+            got_np, got_t = fn(*a_np), fn(*a_t)
+            pairs = zip(
+                *(o if isinstance(o, tuple) else (o,) for o in (got_np, got_t)), strict=True
+            )
+            for x, y in pairs:
+                assert isinstance(x, np.ndarray) and isinstance(y, torch.Tensor), name
+                np.testing.assert_allclose(x, y.numpy(), atol=1e-12, err_msg=name)
+    rv_t = torch.from_numpy(rv[:2]).requires_grad_()
+    g.matrix_to_axis_angle(g.axis_angle_to_matrix(rv_t)).sum().backward()
+    assert torch.isfinite(rv_t.grad).all()
+    assert (g.matrix_to_axis_angle(np.diag([-1.0, -1.0, 1.0])) ** 2).sum() > 9.8  # pi, no warning
+
+
+def test_numpy_geometry_runs_without_importing_torch():
+    """A numpy caller (the app, the metrics) never pays torch's import (~1.3 s here). In a
+    fresh process: this one has torch loaded."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+import numpy as np
+from bagreg import geometry as g
+R = g.euler_to_matrix(np.array([30.0, 10.0, -5.0]))
+T = g.inverse(g.make_transform(R, np.ones(3)))
+g.transform_to_quaternion(T), g.matrix_to_euler(R), g.is_rigid_transform(T)
+g.matrix_to_axis_angle(R)
+print("torch" in sys.modules)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False"]

@@ -352,16 +352,16 @@ def _integrals(maps: np.ndarray, pad: int) -> np.ndarray:
     """``(K, R + 2 pad + 1, C + 2 pad + 1)`` the integral images of float32 ``maps``
     ``(K, R, C)``, each padded by ``pad`` on every side. The maps hold multiples of 1/8 (2 x 2
     means of 0, 1/2 and 1), whose float32 sums are exact to 2**21: any order of summation
-    gives the same integral, so PyTorch's cumulative sums (~3x NumPy's here) are used."""
-    import torch
-
+    gives the same integral. (PyTorch's cumulative sums are ~3x NumPy's on these maps, 1.4
+    against 4.7 ms for seven 290 x 290, but on a 13-carton frame that is ~12 ms of ~820 with
+    the yaws on two threads, and importing torch for it took ~1.3 s: a cartons-only ``bagreg
+    locate`` does not import torch.)"""
     out = np.zeros(
         (maps.shape[0], maps.shape[1] + 2 * pad + 1, maps.shape[2] + 2 * pad + 1), dtype=np.float32
     )
     out[:, pad + 1 : pad + 1 + maps.shape[1], pad + 1 : pad + 1 + maps.shape[2]] = maps
-    t = torch.from_numpy(out)
-    torch.cumsum(t, 1, out=t)
-    torch.cumsum(t, 2, out=t)
+    np.cumsum(out, 1, out=out)
+    np.cumsum(out, 2, out=out)
     return out
 
 

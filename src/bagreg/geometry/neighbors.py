@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
-import torch
+from typing import TYPE_CHECKING, NamedTuple
 
 from bagreg.geometry._array import numpy_in_numpy_out
+
+if TYPE_CHECKING:
+    import torch
 
 
 class KNNResult(NamedTuple):
@@ -33,6 +34,8 @@ def knn(query: torch.Tensor, ref: torch.Tensor, k: int, chunk: int = 4096) -> KN
     Queries are processed in chunks of ``chunk`` rows so memory stays ``O(chunk * N)``.
     Unbatched ``(M, C)`` / ``(N, C)`` inputs give unbatched results.
     """
+    import torch
+
     unbatched = query.dim() == 2
     if unbatched:
         query, ref = query[None], ref[None]

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-import torch
+from typing import TYPE_CHECKING
 
 from bagreg.geometry._array import numpy_in_numpy_out
 from bagreg.geometry.se3 import make_transform
+
+if TYPE_CHECKING:
+    import torch
 
 
 @numpy_in_numpy_out
@@ -32,6 +35,8 @@ def weighted_procrustes(
     >>> torch.allclose(T[0, :3, 3], torch.ones(3), atol=1e-5)
     True
     """
+    import torch
+
     if source.shape != target.shape or source.shape[-1] != 3 or source.dim() != 3:
         raise ValueError(
             f"source and target must both be (B, N, 3); got {tuple(source.shape)} "
