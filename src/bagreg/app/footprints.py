@@ -348,21 +348,30 @@ def _box_sums(
     return D - B - C_ + A
 
 
+def _running_sums(a: np.ndarray) -> None:
+    """In place, ``a`` ``(R, M)`` becomes its running sums down the rows: one add of a whole
+    contiguous row at a time (NumPy's ``cumsum`` along an axis of a 3-D array is ~2x slower
+    here per pass)."""
+    for i in range(1, len(a)):
+        np.add(a[i], a[i - 1], out=a[i])
+
+
 def _integrals(maps: np.ndarray, pad: int) -> np.ndarray:
     """``(K, R + 2 pad + 1, C + 2 pad + 1)`` the integral images of float32 ``maps``
     ``(K, R, C)``, each padded by ``pad`` on every side. The maps hold multiples of 1/8 (2 x 2
     means of 0, 1/2 and 1), whose float32 sums are exact to 2**21: any order of summation
-    gives the same integral. (PyTorch's cumulative sums are ~3x NumPy's on these maps, 1.4
-    against 4.7 ms for seven 290 x 290, but on a 13-carton frame that is ~12 ms of ~820 with
-    the yaws on two threads, and importing torch for it took ~1.3 s: a cartons-only ``bagreg
-    locate`` does not import torch.)"""
-    out = np.zeros(
-        (maps.shape[0], maps.shape[1] + 2 * pad + 1, maps.shape[2] + 2 * pad + 1), dtype=np.float32
-    )
-    out[:, pad + 1 : pad + 1 + maps.shape[1], pad + 1 : pad + 1 + maps.shape[2]] = maps
-    np.cumsum(out, 1, out=out)
-    np.cumsum(out, 2, out=out)
-    return out
+    gives the same integral. Both passes run down the rows of all the maps side by side (the
+    maps laid out row-major, then column-major): seven 290 x 290 maps in 1.7 ms, against 4.9
+    for ``np.cumsum`` over axes 1 and 2, and 1.4 for PyTorch's (whose import, ~1.3 s, a
+    cartons-only ``bagreg locate`` no longer pays)."""
+    K, R, C = maps.shape
+    rows, cols = R + 2 * pad + 1, C + 2 * pad + 1
+    a = np.zeros((rows, K, cols), dtype=np.float32)
+    a[pad + 1 : pad + 1 + R, :, pad + 1 : pad + 1 + C] = maps.transpose(1, 0, 2)
+    _running_sums(a.reshape(rows, K * cols))
+    b = np.ascontiguousarray(a.transpose(2, 1, 0))  # (cols, K, rows)
+    _running_sums(b.reshape(cols, K * rows))
+    return np.ascontiguousarray(b.transpose(1, 2, 0))
 
 
 def _pad(fp: Footprint, cell: float) -> int:
