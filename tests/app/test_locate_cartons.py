@@ -459,6 +459,17 @@ def test_a_smaller_size_over_a_carton_with_an_open_end_gives_way_to_the_larger()
     _one_within(scene, res, scene.bags[1], 0.1, 0.01)
 
 
+@pytest.mark.slow
+def test_a_larger_size_kept_over_a_carton_yields_to_the_rival_centred_on_it():
+    """A 0.30 x 0.20 footprint was kept over a 0.25 x 0.18 carton, reaching 2 cm into the gap
+    toward the next, which was then missed: the one rival tried was the best 0.25 x 0.18
+    candidate overlapping it, centred on the carton beside it. Now the best centred on it is
+    tried, and takes it (stereo mixed scene 34002, 2.2 m from the camera)."""
+    scene, res = _located(34002, "mixed", "stereo")
+    for bag in scene.bags[6:8]:
+        _one_within(scene, res, bag, 0.1, 0.01)
+
+
 def test_a_cartons_cli_call_does_not_import_torch(tmp_path):
     """``bagreg locate`` of cartons needs no network: its call (a depth PNG, the hand-eye, the
     pallet's ROI) does not import torch, whose import alone (~1.3 s here) took longer than

@@ -1095,8 +1095,16 @@ def search(
             others = range(len(footprints)) if c_cut else np.unique(cands[rivals, 4]).astype(int)
             for t in (t for t in others if t != c.template):
                 # a cut carton's rivals get as many tries as its own template's candidates, and
-                # one placed on its part in view, both ways round
-                js = np.flatnonzero(rivals & (cands[:, 4] == t))[: CUT_RIVALS if c_cut else 1]
+                # one placed on its part in view, both ways round; a whole one's, one try: the
+                # best candidate centred on it, if any (the best overlapping it can be the
+                # carton beside it, whose refinement fits that one: c's own was never tried,
+                # and a 0.30 x 0.20 footprint kept over a 0.25 x 0.18 carton; stereo mixed
+                # scene 34002)
+                pick = rivals & (cands[:, 4] == t)
+                if not c_cut:
+                    on_c = pick & c.contains(cands[:, 1:3], footprints[c.template])
+                    pick = on_c if on_c.any() else pick
+                js = np.flatnonzero(pick)[: CUT_RIVALS if c_cut else 1]
                 alive[js] = False
                 tried = [examine(int(j)) for j in js]
                 if c_cut:
