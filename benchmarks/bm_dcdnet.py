@@ -1,12 +1,15 @@
 """DCDNet-Att speed on this machine, next to the machine's own matmul peak.
 
-    .venv/bin/python benchmarks/bm_dcdnet.py [--out benchmarks/results]
+    .venv/bin/python benchmarks/bm_dcdnet.py [--out benchmarks/results] [--presets cpu,paper]
+                                             [--modes infer_bf16,infer_fp32,train_bf16,train_fp32]
 
 For the ``cpu`` and ``paper`` presets at 1024 points: one-pair inference latency with 6
 iterations (bf16 autocast, and fp32), training throughput (pairs/s, 2 iterations with
-gradients, batch 16 for cpu and 4 for paper), peak resident memory of each measurement (each
-runs in its own process), and the achieved fraction of the bf16 and fp32 matmul peak
-measured in the same run (FLOPs counted by torch's FlopCounterMode).
+gradients, batch 16 for cpu and 4 for paper; bf16 autocast, and fp32), peak resident memory
+of each measurement (each runs in its own process), and the achieved fraction of the bf16 and
+fp32 matmul peak measured in the same run (FLOPs counted by torch's FlopCounterMode). The
+header names the CPU and whether it multiplies bf16 natively (``models.precision``): where it
+does not, bf16 is emulated and far slower, and training runs fp32 (``use_bf16``).
 """
 
 from __future__ import annotations
@@ -24,6 +27,22 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import torch
+
+from bagreg.models.precision import cpu_has_bf16
+from bagreg.provenance import git_revision
+
+MODES = ("infer_bf16", "infer_fp32", "train_bf16", "train_fp32")
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or the platform's processor string."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
 
 
 def matmul_peak(dtype: torch.dtype, n: int = 2048, repeats: int = 10) -> float:
@@ -78,8 +97,10 @@ def one(preset: str, mode: str) -> dict:
         opt = torch.optim.Adam(model.parameters(), 1e-4)
         x, y = torch.randn(batch, n, 3), torch.randn(batch, n, 3)
 
+        bf16 = mode == "train_bf16"
+
         def step():
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 o = model(x, y, iterations=2)
                 loss = sum(T.square().mean() for T in o.transforms)
             opt.zero_grad()
@@ -104,18 +125,32 @@ def one(preset: str, mode: str) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results")
+    ap.add_argument("--presets", default="cpu,paper", help="comma-separated: cpu, paper")
+    ap.add_argument(
+        "--modes",
+        default=None,
+        help="comma-separated: " + ", ".join(MODES) + " (default: all where the CPU multiplies "
+        "bf16 natively, the fp32 ones where it does not: emulated bf16 runs ~100x slower)",
+    )
     ap.add_argument("--one", nargs=2, metavar=("PRESET", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    native = cpu_has_bf16()
+    default = MODES if native else tuple(m for m in MODES if m.endswith("fp32"))
+    presets = args.presets.split(",")
+    modes = args.modes.split(",") if args.modes else list(default)
+    for bad in [p for p in presets if p not in ("cpu", "paper")] + [
+        m for m in modes if m not in MODES
+    ]:
+        ap.error(f"unknown preset or mode {bad!r}: presets cpu, paper; modes {', '.join(MODES)}")
     if args.one:
         print(json.dumps(one(*args.one)))
         return
-    peak = {
-        "fp32_gflop_per_s": matmul_peak(torch.float32),
-        "bf16_gflop_per_s": matmul_peak(torch.bfloat16),
-    }
+    peak = {"fp32_gflop_per_s": matmul_peak(torch.float32), "bf16_gflop_per_s": None}
+    if any("bf16" in m for m in modes):  # emulated: a smaller product, or it takes minutes
+        peak["bf16_gflop_per_s"] = matmul_peak(torch.bfloat16, 2048 if native else 512, 3)
     rows = []
-    for preset in ("cpu", "paper"):
-        for mode in ("infer_bf16", "infer_fp32", "train_bf16"):
+    for preset in presets:
+        for mode in modes:
             r = subprocess.run(
                 [sys.executable, __file__, "--one", preset, mode],
                 capture_output=True,
@@ -133,6 +168,8 @@ def main() -> None:
         "threads": torch.get_num_threads(),
         "torch": str(torch.__version__),
         "machine": platform.machine(),
+        "cpu_model": cpu_model(),
+        "native_bf16": native,
         "points": 1024,
         "iterations_infer": 6,
         "iterations_train": 2,
@@ -145,9 +182,15 @@ def main() -> None:
     lines = [
         "# DCDNet-Att speed (1024 points)",
         "",
-        f"{meta['date']}, {meta['cpus']} CPUs, {meta['threads']} threads, torch "
-        f"{meta['torch']}. Matmul peak measured in the same run: fp32 "
-        f"{peak['fp32_gflop_per_s']:.0f} GFLOP/s, bf16 {peak['bf16_gflop_per_s']:.0f} GFLOP/s.",
+        f"{meta['date']}, {meta['cpu_model']} ({'native' if meta['native_bf16'] else 'no native'}"
+        f" bf16), {meta['cpus']} CPUs, {meta['threads']} threads, torch {meta['torch']}, git "
+        f"{git_revision()}. Matmul peak measured in the same run: fp32 "
+        f"{peak['fp32_gflop_per_s']:.0f} GFLOP/s, bf16 "
+        + (
+            f"{peak['bf16_gflop_per_s']:.0f} GFLOP/s."
+            if peak["bf16_gflop_per_s"] is not None
+            else "not measured (no bf16 mode run)."
+        ),
         "",
         "| preset | parameters | measurement | result | GFLOP | achieved GFLOP/s | "
         "fraction of peak | peak RSS (MB) |",
