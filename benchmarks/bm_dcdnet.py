@@ -46,7 +46,8 @@ def cpu_model() -> str:
 
 
 def matmul_peak(dtype: torch.dtype, n: int = 2048, repeats: int = 10) -> float:
-    """GFLOP/s of an n x n matmul in ``dtype`` (median of ``repeats``)."""
+    """GFLOP/s of an n x n matmul in ``dtype``: the best of ``repeats`` (a peak; on a shared
+    machine the median can catch a slow spell and put measurements above 100% of it)."""
     a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
     a @ b
     times = []
@@ -54,7 +55,7 @@ def matmul_peak(dtype: torch.dtype, n: int = 2048, repeats: int = 10) -> float:
         t = time.perf_counter()
         a @ b
         times.append(time.perf_counter() - t)
-    return 2 * n**3 / statistics.median(times) / 1e9
+    return 2 * n**3 / min(times) / 1e9
 
 
 def count_flops(fn) -> float:
