@@ -149,6 +149,7 @@ def main() -> None:
     peak = {"fp32_gflop_per_s": matmul_peak(torch.float32), "bf16_gflop_per_s": None}
     if any("bf16" in m for m in modes):  # emulated: a smaller product, or it takes minutes
         peak["bf16_gflop_per_s"] = matmul_peak(torch.bfloat16, 2048 if native else 512, 3)
+    git = git_revision()  # before this run writes its results into the tree
     rows = []
     for preset in presets:
         for mode in modes:
@@ -169,6 +170,7 @@ def main() -> None:
         "threads": torch.get_num_threads(),
         "torch": str(torch.__version__),
         "machine": platform.machine(),
+        "git": git,
         "cpu_model": cpu_model(),
         "native_bf16": native,
         "points": 1024,
@@ -185,7 +187,7 @@ def main() -> None:
         "",
         f"{meta['date']}, {meta['cpu_model']} ({'native' if meta['native_bf16'] else 'no native'}"
         f" bf16), {meta['cpus']} CPUs, {meta['threads']} threads, torch {meta['torch']}, git "
-        f"{git_revision()}. Matmul peak measured in the same run: fp32 "
+        f"{meta['git']}. Matmul peak measured in the same run: fp32 "
         f"{peak['fp32_gflop_per_s']:.0f} GFLOP/s, bf16 "
         + (
             f"{peak['bf16_gflop_per_s']:.0f} GFLOP/s."
