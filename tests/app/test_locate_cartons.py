@@ -470,6 +470,21 @@ def test_a_larger_size_kept_over_a_carton_yields_to_the_rival_centred_on_it():
         _one_within(scene, res, bag, 0.1, 0.01)
 
 
+@pytest.mark.slow
+def test_a_carton_kept_a_quarter_turn_off_yields_to_its_template_turned():
+    """A whole 0.30 x 0.25 carton 2.6 m from a stereo camera was kept a quarter turn off
+    (own-top score 0.26, its outline not along all four sides): its own template turned a
+    quarter, outlined all round, now takes it (stereo mixed scene 36040, bag 6: was 27.6 mm
+    and 89 deg off)."""
+    scene, res = _located(36040, "mixed", "stereo")
+    bag = scene.bags[6]
+    _one_within(scene, res, bag, 0.1, 0.01)
+    T = scene.T_base_world @ bag.T_world_bag
+    (f,) = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < 0.1]
+    cos = abs(float(f.T_frame_bag[:3, 0] @ T[:3, 0]))  # x axes along each other, either way
+    assert cos > np.cos(np.radians(5.0))
+
+
 def test_a_cartons_cli_call_does_not_import_torch(tmp_path):
     """``bagreg locate`` of cartons needs no network: its call (a depth PNG, the hand-eye, the
     pallet's ROI) does not import torch, whose import alone (~1.3 s here) took longer than

@@ -1132,6 +1132,25 @@ def search(
                 for r in extensions(c):
                     if r is not None and same_carton(r, c) and not clashes(r) and better(r, c):
                         c = r
+                fc = footprints[c.template]
+                if fc.turns > 90.0 and not outlined_whole(c):
+                    # its own template the other way round, where its outline does not run
+                    # along all four sides: the one outlined all round takes it, else the
+                    # better-scoring (stereo mixed scene 36040, 2.6 m up: a 0.30 x 0.25 carton
+                    # kept a quarter turn off at 0.26, not outlined all round; turned, 0.60
+                    # and outlined all round; the scene's other cartons do not place turned)
+                    k = c.layer
+                    turned = Candidate(
+                        c.template, c.x, c.y, c.yaw + np.pi / 2, k * fc.height, k, 0.0
+                    )
+                    r = place(turned, fc, False)
+                    if (
+                        r is not None
+                        and same_carton(r, c)
+                        and not clashes(r)
+                        and takes(r, c, False)
+                    ):
+                        c = r
             # its candidates are spent either way; an ambiguous one is not reported (the
             # cartons beside it stay alive)
             alive &= ~overlapping(
