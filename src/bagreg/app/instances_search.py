@@ -948,6 +948,10 @@ def search(
             side_covers[c.template, c.x, c.y, c.yaw] = covers  # for ``extensions``
         return c._replace(score=score)
 
+    def start_on(t: int, x: float, y: float, yaw: float, k: int) -> Candidate:
+        """A start for template ``t`` at ``(x, y, yaw)`` on its layer ``k``'s top."""
+        return Candidate(t, x, y, yaw, k * footprints[t].height, k, 0.0)
+
     def layer_near(t: int, z_top: float) -> int | None:
         """Template ``t``'s searched layer whose top is nearest ``z_top``, within its band
         (its top regions labelled), or ``None``."""
@@ -968,7 +972,7 @@ def search(
         fp, k = footprints[t], layer_near(t, c.z_top)
         if k is None:
             return []
-        starts = (Candidate(t, c.x, c.y, c.yaw + a, k * fp.height, k, 0.0) for a in (0, np.pi / 2))
+        starts = (start_on(t, c.x, c.y, c.yaw + a, k) for a in (0, np.pi / 2))
         return [place(start, fp, True) for start in starts]
 
     def extensions(c: Candidate) -> list[Candidate | None]:
@@ -1001,9 +1005,7 @@ def search(
             for i in (i for i in open_sides if i // 2 == axis):
                 sign = 1.0 if i % 2 == 0 else -1.0
                 xy = np.array([c.x, c.y]) + sign * grow * axes[axis]
-                start = Candidate(
-                    t, float(xy[0]), float(xy[1]), c.yaw + turn * np.pi / 2, k * fp.height, k, 0.0
-                )
+                start = start_on(t, float(xy[0]), float(xy[1]), c.yaw + turn * np.pi / 2, k)
                 out.append(place(start, fp, False))
         return out
 
@@ -1091,6 +1093,7 @@ def search(
             )
             ambiguous = False
             c_cut = cut_by_view(c, footprints[c.template], view)
+            centred = None if c_cut else c.contains(cands[:, 1:3], footprints[c.template])
             # every other template, for a cut carton: its rivals may have no coarse candidate
             others = range(len(footprints)) if c_cut else np.unique(cands[rivals, 4]).astype(int)
             for t in (t for t in others if t != c.template):
@@ -1101,9 +1104,8 @@ def search(
                 # and a 0.30 x 0.20 footprint kept over a 0.25 x 0.18 carton; stereo mixed
                 # scene 34002)
                 pick = rivals & (cands[:, 4] == t)
-                if not c_cut:
-                    on_c = pick & c.contains(cands[:, 1:3], footprints[c.template])
-                    pick = on_c if on_c.any() else pick
+                if centred is not None and (pick & centred).any():
+                    pick &= centred
                 js = np.flatnonzero(pick)[: CUT_RIVALS if c_cut else 1]
                 alive[js] = False
                 tried = [examine(int(j)) for j in js]
@@ -1139,11 +1141,7 @@ def search(
                     # better-scoring (stereo mixed scene 36040, 2.6 m up: a 0.30 x 0.25 carton
                     # kept a quarter turn off at 0.26, not outlined all round; turned, 0.60
                     # and outlined all round; the scene's other cartons do not place turned)
-                    k = c.layer
-                    turned = Candidate(
-                        c.template, c.x, c.y, c.yaw + np.pi / 2, k * fc.height, k, 0.0
-                    )
-                    r = place(turned, fc, False)
+                    r = place(start_on(c.template, c.x, c.y, c.yaw + np.pi / 2, c.layer), fc, False)
                     if (
                         r is not None
                         and same_carton(r, c)
