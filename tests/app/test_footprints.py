@@ -11,6 +11,7 @@ import pytest
 
 from bagreg.app.boxes import find_cartons
 from bagreg.app.footprints import (
+    YAW_STEP,
     Candidate,
     Footprint,
     HeightMap,
@@ -43,19 +44,28 @@ def _base_poses(scene, found):
     return out
 
 
-def test_isolated_rectangle_found_at_its_yaw():
+@pytest.mark.parametrize(
+    ("yaw_deg", "size"),
+    [(10.0, (0.6, 0.4)), (100.0, (0.6, 0.4)), (147.0, (0.6, 0.4)), (63.0, (0.4, 0.4))],
+)
+def test_isolated_rectangle_found_at_its_yaw(yaw_deg, size):
+    """Past a quarter turn the maps are not turned: the footprint is scored across them."""
     cell = 0.005
     ys, xs = np.mgrid[0:200, 0:240]
     x, y = (xs + 0.5) * cell, (ys + 0.5) * cell
-    a = np.radians(10.0)
+    a = np.radians(yaw_deg)
     u = (x - 0.6) * np.cos(a) + (y - 0.5) * np.sin(a)
     v = -(x - 0.6) * np.sin(a) + (y - 0.5) * np.cos(a)
-    h = np.where((np.abs(u) < 0.3) & (np.abs(v) < 0.2), 0.25, 0.0)
+    h = np.where((np.abs(u) < size[0] / 2) & (np.abs(v) < size[1] / 2), 0.25, 0.0)
     hm = HeightMap(h, np.zeros(2), cell)
-    fp = Footprint(0.6, 0.4, 0.25)
+    fp = Footprint(*size, 0.25, 90.0 if size[0] == size[1] else 180.0)
     [co] = coarse_candidates([top_mask(hm, 0.25, 0.02, dip_mask(hm))], np.isfinite(h), hm, [fp])
+    assert (co.yaw >= 0).all() and (co.yaw < np.radians(fp.turns)).all()
     best = int(np.argmax(co.score))
-    assert np.degrees(co.yaw[best]) == pytest.approx(10.0, abs=2.5)
+    off = (np.degrees(co.yaw[best]) - yaw_deg + fp.turns / 2) % fp.turns - fp.turns / 2
+    # the nearest yaw of the search; a square's score barely changes with yaw (the
+    # refinement turns it: ``instances_search.fit_yaw``)
+    assert abs(off) <= (YAW_STEP if fp.turns == 90.0 else YAW_STEP / 2)
     assert np.hypot(co.x[best] - 0.6, co.y[best] - 0.5) < 0.015
 
 

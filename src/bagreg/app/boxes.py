@@ -369,10 +369,18 @@ def locate_cartons(
     # bottoms are
     in_view = res.support if res.support.inferred_from is None else None
     parts = {k: template_parts(specs[k]) for k in {c.spec for c in res.cartons}}
-    for i, c in enumerate(res.cartons):
+
+    def check(c: FoundCarton) -> CartonCheck:
+        return check_carton(c, specs[c.spec], depth_index, limits, in_view, noise, parts[c.spec])
+
+    # on two threads: the k-d trees' queries, most of a check, run outside the GIL
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(2, thread_name_prefix="bagreg-checks") as pool:
+        checks = list(pool.map(check, res.cartons))
+    for i, (c, ch) in enumerate(zip(res.cartons, checks, strict=True)):
         spec = specs[c.spec]
         claimed |= c.candidate.contains(xy, footprint_of(spec), POINT_MARGIN)
-        ch = check_carton(c, spec, depth_index, limits, in_view, noise, parts[c.spec])
         T = T_frame_camera @ c.T_camera_bag
         if ch.check:
             rejected.append(Rejected(i, len(c.points), ch.confidence, ch.reason, ch.check, T))

@@ -442,6 +442,11 @@ def score_maps(
     return np.where(ok & (in_view_sides >= 2), score, -np.inf)
 
 
+def _across(fp: Footprint) -> Footprint:
+    """``fp`` turned a quarter: its width along the map's columns, its length along the rows."""
+    return fp._replace(length=fp.width, width=fp.length)
+
+
 def _pool(m: np.ndarray, k: int) -> np.ndarray:
     """``m`` ``(R, C)`` averaged over ``k x k`` blocks (padded with zeros to whole blocks)."""
     p = np.pad(m.astype(np.float32), ((0, -m.shape[0] % k), (0, -m.shape[1] % k)))
@@ -467,7 +472,9 @@ def coarse_candidates(
 ) -> list[_Coarse]:
     """For each top mask and its footprint, the local maxima over ``MIN_SCORE`` of the coarse
     score over positions and yaws (``YAW_STEP`` apart over the footprint's turn). The maps
-    are turned together, once per yaw; the yaws run on ``workers`` threads. ``views``: for
+    are turned together, once per yaw over a quarter turn (a footprint a quarter turn further
+    is its width x length footprint on the same maps, scored as well where the footprint must
+    turn a half); the yaws run on ``workers`` threads. ``views``: for
     each top mask, the cells in the camera's view at its height (``View.map``), or ``None``
     (everything in view)."""
     from scipy import ndimage
@@ -497,36 +504,40 @@ def coarse_candidates(
     maps = maps[:, r0 : rows.max() + grow + 1, c0 : cols.max() + grow + 1]
     size = int(np.ceil(np.hypot(*maps.shape[1:]))) + 2
 
-    pad = max(_pad(fp, cell) for fp in fps)
+    # a footprint turned a quarter is its width x length footprint unturned: the maps are
+    # turned over a quarter turn only, and a footprint that must turn a half is scored both
+    # ways round on each
+    pad = max(_pad(f, cell) for fp in fps for f in (fp, _across(fp)))
 
-    def one_yaw(yaw: float) -> list[tuple | None]:
-        rot, A = _rotate(maps, yaw, size, pad)
+    def one_yaw(deg: float) -> list[tuple]:
+        rot, A = _rotate(maps, np.radians(deg), size, pad)
         integral = _integrals(rot, pad)  # every map's, once for all the footprints
-        got: list[tuple | None] = []
+        got: list[tuple] = []
         for k, fp in enumerate(fps):
-            if yaw >= np.radians(fp.turns) - 1e-9:
-                got.append(None)
-                continue
             at = per * k + 1
             view = None if views is None else integral[at + 2]
-            s = score_maps(
-                integral[at], integral[0], integral[at + 1], view, pad, rot.shape[1:], fp, cell
-            )
-            nms = max(3, round(0.25 * fp.width / cell) | 1)
-            peak = (s >= COARSE_MIN_SCORE) & (
-                s == ndimage.maximum_filter(s, size=nms, mode="constant", cval=-np.inf)
-            )
-            r, c = np.nonzero(peak)
-            L, W = round(fp.length / cell), round(fp.width / cell)
-            # the footprint's centre relative to the cell it is indexed by (``score_maps``)
-            dr, dc = -(W // 2) + W / 2 - 0.5, -(L // 2) + L / 2 - 0.5
-            ij = A @ np.stack([r + dr, c + dc, np.ones(len(r))])  # (2, K) coarse (row, col)
-            x = hm.origin[0] + (ij[1] + c0 + 0.5) * cell
-            y = hm.origin[1] + (ij[0] + r0 + 0.5) * cell
-            got.append((s[r, c], x, y, np.full(len(r), yaw)))
+            found = []
+            for turn in (0, 1) if fp.turns > 90.0 else (0,):
+                f = _across(fp) if turn else fp
+                s = score_maps(
+                    integral[at], integral[0], integral[at + 1], view, pad, rot.shape[1:], f, cell
+                )
+                nms = max(3, round(0.25 * fp.width / cell) | 1)
+                peak = (s >= COARSE_MIN_SCORE) & (
+                    s == ndimage.maximum_filter(s, size=nms, mode="constant", cval=-np.inf)
+                )
+                r, c = np.nonzero(peak)
+                L, W = round(f.length / cell), round(f.width / cell)
+                # the footprint's centre relative to the cell it is indexed by (``score_maps``)
+                dr, dc = -(W // 2) + W / 2 - 0.5, -(L // 2) + L / 2 - 0.5
+                ij = A @ np.stack([r + dr, c + dc, np.ones(len(r))])  # (2, K) coarse (row, col)
+                x = hm.origin[0] + (ij[1] + c0 + 0.5) * cell
+                y = hm.origin[1] + (ij[0] + r0 + 0.5) * cell
+                found.append((s[r, c], x, y, np.full(len(r), np.radians(deg + 90.0 * turn))))
+            got.append(tuple(np.concatenate(a) for a in zip(*found, strict=True)))
         return got
 
-    yaws = np.radians(np.arange(0.0, max(f.turns for f in fps), YAW_STEP))
+    yaws = np.arange(0.0, 90.0, YAW_STEP)  # degrees
     if workers > 1:  # NumPy's and SciPy's array work runs outside the GIL
         from concurrent.futures import ThreadPoolExecutor
 
@@ -534,7 +545,7 @@ def coarse_candidates(
             per_yaw = list(pool.map(one_yaw, yaws))
     else:
         per_yaw = [one_yaw(y) for y in yaws]
-    out: list[list] = [[g[k] for g in per_yaw if g[k] is not None] for k in range(len(tops))]
+    out: list[list] = [[g[k] for g in per_yaw] for k in range(len(tops))]
     return [
         _Coarse(*(np.concatenate(a) for a in zip(*o, strict=True))) if o else empty for o in out
     ]

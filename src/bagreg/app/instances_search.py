@@ -9,6 +9,7 @@ so each carton is reported once, with the template that scores best on it.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
@@ -221,11 +222,15 @@ def score_at(
     return float(lowest - FILL_WEIGHT * (1.0 - t.sum() / val.sum()))
 
 
+@functools.lru_cache(maxsize=64)
 def _core_uv(fp: Footprint, step: float) -> tuple[np.ndarray, np.ndarray]:
     """The centres ``u, v`` (footprint frame, a grid ``step`` apart) sampling a footprint's
-    core: the footprint less ``CORE_MARGIN`` all round."""
+    core: the footprint less ``CORE_MARGIN`` all round (made once per footprint and step:
+    read-only)."""
     hl, hw = fp.length / 2 - CORE_MARGIN, fp.width / 2 - CORE_MARGIN
-    return np.meshgrid(np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2)
+    u, v = np.meshgrid(np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2)
+    u.flags.writeable = v.flags.writeable = False
+    return u, v
 
 
 class _Cells(NamedTuple):
@@ -257,10 +262,21 @@ def _cells(cand: Candidate, hm: HeightMap, u: np.ndarray, v: np.ndarray) -> _Cel
 
 
 class TopCells(NamedTuple):
-    """The top cells of one template's layer: their centres ``xy`` ``(K, 2)`` and heights."""
+    """The top cells of one template's layer, row-major: their centres ``xy`` ``(K, 2)``,
+    heights ``z`` and map rows ``rows`` (non-decreasing)."""
 
     xy: np.ndarray
     z: np.ndarray
+    rows: np.ndarray
+
+    def within(self, hm: HeightMap, x: float, y: float, reach: float) -> np.ndarray:
+        """The indices (ascending) of the cells whose centres lie within ``reach`` of
+        ``(x, y)``, looked for only in the rows that can hold them."""
+        r0, r1 = np.floor((np.array([y - reach, y + reach]) - hm.origin[1]) / hm.cell)
+        lo = int(np.searchsorted(self.rows, r0 - 1, side="left"))
+        hi = int(np.searchsorted(self.rows, r1 + 1, side="right"))
+        xy = self.xy[lo:hi]
+        return lo + np.flatnonzero(np.hypot(xy[:, 0] - x, xy[:, 1] - y) <= reach)
 
 
 class SearchResult(NamedTuple):
@@ -287,10 +303,13 @@ def window(hm: HeightMap, x: float, y: float, half: float) -> Window:
     lo = np.maximum(hm.cell_of(np.array([[x - half, y - half]]))[0], 0)
     hi = np.minimum(hm.cell_of(np.array([[x + half, y + half]]))[0] + 1, hm.height.shape)
     hi = np.maximum(hi, lo)
-    i, j = np.mgrid[lo[0] : hi[0], lo[1] : hi[1]]
-    xy = _centres(hm, i.ravel(), j.ravel())
-    index = (slice(int(lo[0]), int(hi[0])), slice(int(lo[1]), int(hi[1])))
-    return Window(index, xy, (int(hi[0] - lo[0]), int(hi[1] - lo[1])))
+    (r0, c0), (r1, c1) = lo.tolist(), hi.tolist()
+    # the centres by broadcasting a row of x and a column of y (as ``_centres``, whose grid
+    # of indices costs ~3x more)
+    xy = np.empty((r1 - r0, c1 - c0, 2))
+    xy[:, :, 0] = hm.origin[0] + (np.arange(c0, c1) + 0.5) * hm.cell
+    xy[:, :, 1] = (hm.origin[1] + (np.arange(r0, r1) + 0.5) * hm.cell)[:, None]
+    return Window((slice(r0, r1), slice(c0, c1)), xy.reshape(-1, 2), (r1 - r0, c1 - c0))
 
 
 def _centres(hm: HeightMap, i: np.ndarray, j: np.ndarray) -> np.ndarray:
@@ -304,7 +323,7 @@ def _centres(hm: HeightMap, i: np.ndarray, j: np.ndarray) -> np.ndarray:
 
 def _cell_centres(hm: HeightMap, mask: np.ndarray) -> TopCells:
     i, j = np.nonzero(mask)
-    return TopCells(_centres(hm, i, j), hm.height[i, j])
+    return TopCells(_centres(hm, i, j), hm.height[i, j], i)
 
 
 class Gradients(NamedTuple):
@@ -359,8 +378,9 @@ def refine(
     hm: HeightMap,
     grad: Gradients,
     cells: TopCells,
-    regions: np.ndarray | None = None,
+    regions: Regions | None = None,
     cut: bool = False,
+    free: np.ndarray | None = None,
 ) -> Candidate:
     """``cand`` with its centre at the centroid of its top cells (those inside it within
     ``DIP`` of its top's plane: a carton's top less its rounded edges is symmetric about its
@@ -368,7 +388,7 @@ def refine(
     within ``REFINE_YAW`` of the starting yaw; alternated ``REFINE_ROUNDS`` times. Its top is
     a plane (``z_top`` over its centre, ``slope``: a carton may lean), fitted to its top cells.
 
-    ``regions``: the connected regions of the top mask (``scipy.ndimage.label``). Where the
+    ``regions``: the connected regions of the top mask (``regions_of``). Where the
     region under the candidate's core has about a footprint's area (dips or drops all round
     it: an isolated carton, or one whose gaps show), the start is that region's centroid and
     major axis: the coarse search's yaw can be well off on such a carton, whose score barely
@@ -376,13 +396,17 @@ def refine(
 
     ``cut``: the candidate is cut by the frame's border; its top cells in view are not
     symmetric about its centre, so it keeps its centre (only its yaw and top plane are
-    refined; ``fit_outline`` then fits the sides in view)."""
+    refined; ``fit_outline`` then fits the sides in view).
+
+    ``free``: ``(K,)`` bool over ``cells``, those no carton found so far holds (``None``:
+    all)."""
     fixed_yaw = False
     if regions is not None and not cut:
         start = _region_start(cand, fp, hm, regions)
         fixed_yaw, cand = start is not cand, start
-    reach = np.hypot(fp.length, fp.width) / 2 + 0.05
-    near = np.hypot(cells.xy[:, 0] - cand.x, cells.xy[:, 1] - cand.y) <= reach
+    near = cells.within(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 0.05)
+    if free is not None:
+        near = near[free[near]]
     xy, z = cells.xy[near], cells.z[near]
     yaw0, lim = cand.yaw, np.radians(REFINE_YAW)
     inside = cand.contains(xy, fp)
@@ -405,22 +429,52 @@ def refine(
     return cand
 
 
-def _region_start(cand: Candidate, fp: Footprint, hm: HeightMap, regions: np.ndarray) -> Candidate:
+class Regions(NamedTuple):
+    """The connected regions of a top mask (``regions_of``): ``labels`` (``scipy.ndimage.label``,
+    0 off the mask), each label's cell count ``sizes`` (index 0 unused) and its bounding
+    ``boxes`` (``scipy.ndimage.find_objects``, from label 1), so one region's cells are read in
+    its box instead of over the whole map."""
+
+    labels: np.ndarray
+    sizes: np.ndarray
+    boxes: list
+
+    def cells(self, label: int) -> np.ndarray:
+        """``(K, 2)`` the ``(row, col)`` of region ``label``'s cells, row-major (as
+        ``np.argwhere(labels == label)``)."""
+        rows, cols = self.boxes[label - 1]
+        return np.argwhere(self.labels[rows, cols] == label) + np.array([rows.start, cols.start])
+
+
+def regions_of(mask: np.ndarray) -> Regions:
+    from scipy import ndimage
+
+    labels, n = ndimage.label(mask)
+    return Regions(
+        labels, np.bincount(labels.ravel(), minlength=n + 1), ndimage.find_objects(labels)
+    )
+
+
+def _region_start(cand: Candidate, fp: Footprint, hm: HeightMap, regions: Regions) -> Candidate:
     """``cand`` moved to the centroid and turned to the major axis of the top region under
     its core, when that region's area is ``REGION_AREA`` of its footprint's (else as it is)."""
     w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2)
-    lab = regions[w.index].ravel()
+    lab = regions.labels[w.index].ravel()
     core = lab[cand.contains(w.xy, fp, -CORE_MARGIN) & (lab > 0)]
     if len(core) == 0:
         return cand
     own = int(np.bincount(core).argmax())
-    region = np.argwhere(regions == own)
-    area = len(region) * hm.cell**2 / (fp.length * fp.width)
+    area = int(regions.sizes[own]) * hm.cell**2 / (fp.length * fp.width)
     if not REGION_AREA[0] <= area <= REGION_AREA[1]:
         return cand
+    region = regions.cells(own)
     rxy = hm.origin + (region[:, ::-1] + 0.5) * hm.cell
     c = cand._replace(x=float(rxy[:, 0].mean()), y=float(rxy[:, 1].mean()))
     return c._replace(yaw=fit_yaw(rxy - [c.x, c.y], fp, cand.yaw, 0.5 * fp.turns))
+
+
+#: cells per pass of ``fit_yaw``'s counts (3x faster than all at once here)
+FIT_YAW_CHUNK = 256
 
 
 def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
@@ -432,9 +486,11 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
 
     def best(yaws: np.ndarray) -> float:
         c, s = np.cos(yaws), np.sin(yaws)
-        u = xy[:, :1] * c + xy[:, 1:] * s  # (N, K) along each yaw
-        v = -xy[:, :1] * s + xy[:, 1:] * c
-        count = ((np.abs(u) <= fp.length / 2) & (np.abs(v) <= fp.width / 2)).sum(axis=0)
+        count = np.zeros(len(yaws), dtype=np.int64)
+        for i in range(0, len(xy), FIT_YAW_CHUNK):  # (chunk, K) arrays stay in the cache
+            x, y = xy[i : i + FIT_YAW_CHUNK, :1], xy[i : i + FIT_YAW_CHUNK, 1:]
+            u, v = x * c + y * s, y * c - x * s  # along each yaw, and across
+            count += ((np.abs(u) <= fp.length / 2) & (np.abs(v) <= fp.width / 2)).sum(axis=0)
         top = np.flatnonzero(count == count.max())
         return float(yaws[top].mean()) if np.ptp(top) <= len(top) else float(yaws[top[0]])
 
@@ -751,9 +807,7 @@ def _free_fills(
     col = np.floor((px - hm.origin[0]) / hm.cell).astype(np.int64)
     rows, cols = free.shape
     ok = (row >= 0) & (col >= 0) & (row < rows) & (col < cols)
-    out = np.zeros(row.shape)
-    out[ok] = free[row[ok], col[ok]]
-    return out.mean(axis=1)
+    return (free.ravel()[np.where(ok, row * cols + col, 0)] & ok).mean(axis=1)
 
 
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
@@ -874,7 +928,7 @@ def search(
     half = halves(cands)
     alive = np.ones(len(cands), dtype=bool)
     found: list[Candidate] = []
-    regions: dict[tuple[int, int], np.ndarray] = {}  # the top masks' connected regions
+    regions: dict[tuple[int, int], Regions] = {}  # the top masks' connected regions
     band = max(OWN_BAND, NOISE_BAND * noise / np.sqrt(max(_points_per_cell(pts, hm), 1.0)))
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
     # the dips and the cells of the cartons found so far: a found carton's top is no other's
@@ -897,7 +951,7 @@ def search(
         fp = footprints[t]
         start = Candidate(t, float(x), float(y), float(yaw), float(k * fp.height), k, float(s))
         if (t, k) not in regions:
-            regions[t, k] = ndimage.label(tops[t, k][0])[0]
+            regions[t, k] = regions_of(tops[t, k][0])
         cut = cut_by_view(start, fp, view)
         c = place(start, fp, cut)
         if c is not None and not cut and cut_by_view(c, fp, view):
@@ -907,11 +961,9 @@ def search(
     def place(start: Candidate, fp: Footprint, cut: bool) -> Candidate | None:
         t, k = start.template, start.layer
         seen = views.get((t, k))
-        cells = tops[t, k][1]
-        if found:  # a found carton's top is no other's
-            free = ~blocked.ravel()[flat[t, k]]
-            cells = TopCells(cells.xy[free], cells.z[free])
-        c = refine(start, fp, hm, grad, cells, regions[t, k], cut)
+        # a found carton's top is no other's
+        free = ~blocked.ravel()[flat[t, k]] if found else None
+        c = refine(start, fp, hm, grad, tops[t, k][1], regions[t, k], cut, free)
         fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut)
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             return None
@@ -963,7 +1015,7 @@ def search(
         if abs(k * fp.height - z_top) > top_band(fp.height, np.hypot(fp.length, fp.width) / 2):
             return None
         if (t, k) not in regions:
-            regions[t, k] = ndimage.label(tops[t, k][0])[0]
+            regions[t, k] = regions_of(tops[t, k][0])
         return k
 
     def place_as(t: int, c: Candidate) -> list[Candidate | None]:
