@@ -10,6 +10,7 @@ from bagreg.app.instances_search import (
     _cell_centres,
     _core_uv,
     _free_fills,
+    fill_holes,
     fit_yaw,
     regions_of,
     window,
@@ -108,3 +109,18 @@ def test_core_grid_is_shared_and_read_only():
     with pytest.raises(ValueError):
         u[0, 0] = 1.0
     assert u.shape == v.shape == (56, 76)
+
+
+def test_fill_holes_fills_as_scipy_does(rng):
+    from scipy import ndimage
+
+    for _ in range(200):
+        shape = tuple(rng.integers(1, 40, 2))
+        m = rng.random(shape) < rng.uniform(0.2, 0.9)
+        np.testing.assert_array_equal(fill_holes(m), ndimage.binary_fill_holes(m))
+    ring = np.zeros((7, 7), dtype=bool)
+    ring[1:6, 1:6] = True
+    ring[2:5, 2:5] = False
+    assert fill_holes(ring)[1:6, 1:6].all() and fill_holes(ring).sum() == 25
+    assert not fill_holes(np.zeros((3, 4), dtype=bool)).any()
+    assert fill_holes(np.ones((3, 4), dtype=bool)).all()

@@ -378,9 +378,14 @@ def locate_cartons(
 
     with ThreadPoolExecutor(2, thread_name_prefix="bagreg-checks") as pool:
         checks = list(pool.map(check, res.cartons))
+    x = np.ascontiguousarray(xy[:, 0])
     for i, (c, ch) in enumerate(zip(res.cartons, checks, strict=True)):
         spec = specs[c.spec]
-        claimed |= c.candidate.contains(xy, footprint_of(spec), POINT_MARGIN)
+        fp = footprint_of(spec)
+        # the footprint test on the points in its x range only (all of a frame's: ~2 ms each)
+        reach = np.hypot(fp.length / 2 + POINT_MARGIN, fp.width / 2 + POINT_MARGIN) + 1e-6
+        near = np.flatnonzero(np.abs(x - c.candidate.x) <= reach)
+        claimed[near[c.candidate.contains(xy[near], fp, POINT_MARGIN)]] = True
         T = T_frame_camera @ c.T_camera_bag
         if ch.check:
             rejected.append(Rejected(i, len(c.points), ch.confidence, ch.reason, ch.check, T))

@@ -205,8 +205,11 @@ def height_map(points: np.ndarray, cell: float = CELL, tol: float | None = None)
     on a carton's edge lie along their rays between the top and what is behind it, so seen
     from above they fall inside the top's outline, spread in height: under a mean they pull
     the top's last 1-2 cm down into what looks like a dip. ``None``: the mean of all."""
-    lo = points[:, :2].min(axis=0)
-    shape = (np.floor(np.ptp(points[:, :2], axis=0)[::-1] / cell).astype(np.int64) + 1).tolist()
+    # by column: NumPy's reductions over a length-2 last axis are ~10x slower here
+    x, y = points[:, 0], points[:, 1]
+    lo = np.array([x.min(), y.min()])
+    span = np.array([y.max() - lo[1], x.max() - lo[0]])  # rows, cols
+    shape = (np.floor(span / cell).astype(np.int64) + 1).tolist()
     hm = HeightMap(np.empty(shape), lo, cell)
     rc = hm.cell_of(points[:, :2])
     flat = rc[:, 0] * shape[1] + rc[:, 1]

@@ -385,7 +385,8 @@ def refine(
     """``cand`` with its centre at the centroid of its top cells (those inside it within
     ``DIP`` of its top's plane: a carton's top less its rounded edges is symmetric about its
     centre, whatever lies around it) and its yaw that of their major axis (``_moment_yaw``),
-    within ``REFINE_YAW`` of the starting yaw; alternated ``REFINE_ROUNDS`` times. Its top is
+    within ``REFINE_YAW`` of the starting yaw; alternated ``REFINE_ROUNDS`` times (fewer where
+    a round leaves it as it was: the rounds after would too). Its top is
     a plane (``z_top`` over its centre, ``slope``: a carton may lean), fitted to its top cells.
 
     ``regions``: the connected regions of the top mask (``regions_of``). Where the
@@ -414,6 +415,7 @@ def refine(
         return cand
     cand = _top_plane(cand._replace(z_top=float(np.median(z[inside]))), xy[inside], z[inside])
     for _ in range(REFINE_ROUNDS):
+        before = cand
         inside = cand.contains(xy, fp, margin=OWN_MARGIN)
         inside &= np.abs(z - cand.top_height(xy)) <= DIP
         if inside.sum() < 10:
@@ -422,10 +424,11 @@ def refine(
             cx, cy = xy[inside, 0].mean(), xy[inside, 1].mean()
             cand = cand._replace(x=float(cx), y=float(cy))
         cand = _top_plane(cand, xy[inside], z[inside])
-        if fixed_yaw:  # the region's own yaw: the edges' gradients would only blur it
-            continue
-        yaw = _edge_yaw(cand, fp, hm, grad)
-        cand = cand._replace(yaw=float(np.clip(yaw, yaw0 - lim, yaw0 + lim)))
+        if not fixed_yaw:  # (the region's own yaw: the edges' gradients would only blur it)
+            yaw = _edge_yaw(cand, fp, hm, grad)
+            cand = cand._replace(yaw=float(np.clip(yaw, yaw0 - lim, yaw0 + lim)))
+        if cand == before:  # a fixed point: a round is a function of the candidate alone
+            break
     return cand
 
 
@@ -503,6 +506,22 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     return best(coarse + np.radians(np.arange(-1.0, 1.05, 0.1)))
 
 
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``mask`` with its holes filled, as ``scipy.ndimage.binary_fill_holes`` fills them (the
+    cells off it that no 4-connected path off it joins to the border), by labelling what is
+    off it once instead of flooding it from the border cell by cell (~2x faster here)."""
+    from scipy import ndimage
+
+    off, n = ndimage.label(~mask)
+    if n == 0:
+        return mask.copy()
+    outside = np.zeros(n + 1, dtype=bool)
+    for edge in (off[0], off[-1], off[:, 0], off[:, -1]):
+        outside[edge] = True
+    outside[0] = False  # the mask itself
+    return ~outside[off]
+
+
 def outline_points(
     cand: Candidate,
     fp: Footprint,
@@ -543,7 +562,7 @@ def outline_points(
     hole = ~depth & cand.contains(flat, fp, -OUTLINE_MAX_INSET).reshape(win.shape)
     if seen is not None:  # (in view: beyond the frame's border nothing was seen)
         hole &= seen
-    region = ndimage.binary_fill_holes((lab == np.bincount(core).argmax()) | hole)
+    region = fill_holes((lab == np.bincount(core).argmax()) | hole)
     reach = cand.contains(flat, fp, OUTLINE_REACH).reshape(win.shape)
     pts = []
     for axis in (0, 1):  # neighbours along rows (y), then along columns (x)
