@@ -369,18 +369,10 @@ def locate_cartons(
     # bottoms are
     in_view = res.support if res.support.inferred_from is None else None
     parts = {k: template_parts(specs[k]) for k in {c.spec for c in res.cartons}}
-
-    def check(c: FoundCarton) -> CartonCheck:
-        return check_carton(c, specs[c.spec], depth_index, limits, in_view, noise, parts[c.spec])
-
-    # on two threads: the k-d trees' queries, most of a check, run outside the GIL
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(2, thread_name_prefix="bagreg-checks") as pool:
-        checks = list(pool.map(check, res.cartons))
     x = np.ascontiguousarray(xy[:, 0])
-    for i, (c, ch) in enumerate(zip(res.cartons, checks, strict=True)):
+    for i, c in enumerate(res.cartons):
         spec = specs[c.spec]
+        ch = check_carton(c, spec, depth_index, limits, in_view, noise, parts[c.spec])
         fp = footprint_of(spec)
         # the footprint test on the points in its x range only (all of a frame's: ~2 ms each)
         reach = np.hypot(fp.length / 2 + POINT_MARGIN, fp.width / 2 + POINT_MARGIN) + 1e-6
