@@ -5,11 +5,13 @@ answers as over the whole map at once."""
 import numpy as np
 import pytest
 
-from bagreg.app.footprints import Footprint, HeightMap
+from bagreg.app.footprints import STRIP, Footprint, HeightMap
 from bagreg.app.instances_search import (
     _cell_centres,
     _core_uv,
     _free_fills,
+    _strip_uv,
+    _view_samples,
     fill_holes,
     fit_yaw,
     regions_of,
@@ -124,3 +126,18 @@ def test_fill_holes_fills_as_scipy_does(rng):
     assert fill_holes(ring)[1:6, 1:6].all() and fill_holes(ring).sum() == 25
     assert not fill_holes(np.zeros((3, 4), dtype=bool)).any()
     assert fill_holes(np.ones((3, 4), dtype=bool)).all()
+
+
+def test_strips_lie_just_outside_each_side():
+    fp = Footprint(0.4, 0.3, 0.2)
+    (u0, v0), (u1, v1), (u2, v2), (u3, v3) = _strip_uv(fp, CELL)
+    assert np.ptp(u2) > 0.39 and np.ptp(v3) > 0.29
+    assert (v0 < -0.15).all() and (v0 > -0.15 - STRIP).all() and np.ptp(u0) > 0.39
+    assert (u1 < -0.2).all() and (u1 > -0.2 - STRIP).all() and np.ptp(v1) > 0.29
+    assert (v2 > 0.15).all() and (v2 < 0.15 + STRIP).all()
+    assert (u3 > 0.2).all() and (u3 < 0.2 + STRIP).all()
+    assert _strip_uv(fp, CELL) is _strip_uv(fp, CELL)
+    with pytest.raises(ValueError):
+        u0[0, 0] = 0.0
+    u, v = _view_samples(0.4, 0.3)
+    assert len(u) == 81 and u.min() == -0.2 and v.max() == 0.15

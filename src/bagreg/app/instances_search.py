@@ -196,30 +196,45 @@ def score_at(
     ``top`` (bool) and ``edge`` (float, as ``score_maps``') maps, sampled every cell; with
     ``view`` (bool, the cells in view; ``edge`` 0 outside it), on its part in view as
     ``score_maps`` scores it."""
-    hl, hw, step = fp.length / 2, fp.width / 2, hm.cell
+    step = hm.cell
     u, v = _core_uv(fp, step)
     core = _cells(cand, hm, u, v)  # each grid's cells found once, then read on every map
     t, val, seen = core.read(top), core.read(np.isfinite(hm.height)), core.read(view)
     if val.sum() < MIN_VALID * seen.sum() or seen.mean() < MIN_IN_VIEW:
         return -np.inf
-    off = np.arange(0.0, STRIP, step) + step / 2
-    along_l, along_w = np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2
+    rows = len(np.arange(0.0, STRIP, step))  # each strip's cells across
     sides = []
-    for sign in (-1.0, 1.0):
-        a, o = np.meshgrid(along_l, sign * (hw + off))
-        strips = [(a, o)]
-        o, a = np.meshgrid(sign * (hl + off), along_w)
-        strips.append((o, a))
-        for uu, vv in strips:
-            strip = _cells(cand, hm, uu, vv)
-            in_view = strip.read(view)
-            # a side out of view says nothing
-            if in_view.sum() >= SIDE_IN_VIEW / step * len(off):
-                sides.append(strip.read(edge).sum() / in_view.sum())
+    for uu, vv in _strip_uv(fp, step):
+        strip = _cells(cand, hm, uu, vv)
+        in_view = strip.read(view)
+        # a side out of view says nothing
+        if in_view.sum() >= SIDE_IN_VIEW / step * rows:
+            sides.append(strip.read(edge).sum() / in_view.sum())
     if len(sides) < 2:
         return -np.inf
     lowest = np.sort(sides)[:2].mean()
     return float(lowest - FILL_WEIGHT * (1.0 - t.sum() / val.sum()))
+
+
+@functools.lru_cache(maxsize=64)
+def _strip_uv(fp: Footprint, step: float) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The centres ``(u, v)`` (footprint frame, a grid ``step`` apart) of the four strips
+    ``STRIP`` wide just outside a footprint's sides, in ``score_at``'s order (the side at
+    -width/2, the end at -length/2, then +width/2 and +length/2); made once per footprint and
+    step, read-only."""
+    hl, hw = fp.length / 2, fp.width / 2
+    off = np.arange(0.0, STRIP, step) + step / 2
+    along_l, along_w = np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2
+    strips = []
+    for sign in (-1.0, 1.0):
+        a, o = np.meshgrid(along_l, sign * (hw + off))
+        strips.append((a, o))
+        o, a = np.meshgrid(sign * (hl + off), along_w)
+        strips.append((o, a))
+    for grids in strips:
+        for g in grids:
+            g.flags.writeable = False
+    return tuple(strips)
 
 
 @functools.lru_cache(maxsize=64)
@@ -771,18 +786,25 @@ def outline_holds(covers: list[tuple[float, float] | None], need: int) -> bool:
     return sum(k is not None and k[0] >= OUTLINE_COVER for k in covers) >= need
 
 
+@functools.lru_cache(maxsize=64)
+def _view_samples(length: float, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """``cut_by_view``'s 9 x 9 sample points ``u, v`` over a footprint (read-only)."""
+    u, v = (
+        g.ravel()
+        for g in np.meshgrid(
+            np.linspace(-length / 2, length / 2, 9), np.linspace(-width / 2, width / 2, 9)
+        )
+    )
+    u.flags.writeable = v.flags.writeable = False
+    return u, v
+
+
 def cut_by_view(cand: Candidate, fp: Footprint, view: View | None) -> bool:
     """Whether less than ``CUT_IN_VIEW`` of ``cand``'s footprint (at its top's height) lies
     in ``view`` (``None``: all in view)."""
     if view is None:
         return False
-    u, v = (
-        g.ravel()
-        for g in np.meshgrid(
-            np.linspace(-fp.length / 2, fp.length / 2, 9),
-            np.linspace(-fp.width / 2, fp.width / 2, 9),
-        )
-    )
+    u, v = _view_samples(fp.length, fp.width)
     c, s = np.cos(cand.yaw), np.sin(cand.yaw)
     xyz = np.column_stack(
         [cand.x + c * u - s * v, cand.y + s * u + c * v, np.full(len(u), cand.z_top)]
