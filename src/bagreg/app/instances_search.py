@@ -424,6 +424,7 @@ def refine(
     if free is not None:
         near = near[free[near]]
     xy, z = cells.xy[near], cells.z[near]
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
     yaw0, lim = cand.yaw, np.radians(REFINE_YAW)
     inside = cand.contains(xy, fp)
     if inside.sum() < 10:
@@ -436,7 +437,7 @@ def refine(
         if inside.sum() < 10:
             return cand
         if not cut:
-            cx, cy = xy[inside, 0].mean(), xy[inside, 1].mean()
+            cx, cy = x[inside].mean(), y[inside].mean()
             cand = cand._replace(x=float(cx), y=float(cy))
         cand = _top_plane(cand, xy[inside], z[inside])
         if not fixed_yaw:  # (the region's own yaw: the edges' gradients would only blur it)
@@ -859,10 +860,11 @@ def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
     from bagreg.app.support import MAX_TILT_DEG
 
     keep = np.ones(len(z), dtype=bool)
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])  # gathers 2x faster
     for _ in range(2):
         if keep.sum() < 10:
             break
-        dx, dy, zk = xy[keep, 0] - cand.x, xy[keep, 1] - cand.y, z[keep]
+        dx, dy, zk = x[keep] - cand.x, y[keep] - cand.y, z[keep]
         sxx, sxy, syy, sx1, sy1 = dx @ dx, dx @ dy, dy @ dy, dx.sum(), dy.sum()
         ata = np.array([[sxx, sxy, sx1], [sxy, syy, sy1], [sx1, sy1, float(len(zk))]])
         atz = np.array([dx @ zk, dy @ zk, zk.sum()])
