@@ -57,11 +57,14 @@ class FoundCarton(NamedTuple):
 
 
 class CartonSearch(NamedTuple):
-    """``find_cartons``' result: the cartons (best score first), and the support plane."""
+    """``find_cartons``' result: the cartons (best score first), the support plane, how many
+    coarse candidates were considered, and ``claimed``, ``(N,)`` bool over the points: those
+    in a carton's footprint grown by ``POINT_MARGIN``, whatever their height."""
 
     cartons: list[FoundCarton]
     support: SupportPlane
     considered: int
+    claimed: np.ndarray
 
 
 def footprint_of(spec: TemplateSpec) -> Footprint:
@@ -125,6 +128,7 @@ def find_cartons(
     heights = [fp.height for fp in fps]
     support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3].found, tried, heights))
     found = []
+    claimed = np.zeros(len(points), dtype=bool)
     # each carton looks only at the points in its x range (the frame's points sorted by x
     # once: 13 cartons' footprint tests over all of a frame's points took ~100 ms)
     by_x = np.argsort(pts_s[:, 0], kind="stable")
@@ -136,11 +140,12 @@ def find_cartons(
         idx = np.sort(by_x[lo:hi])  # in the points' order
         sub = pts_s[idx]
         near = c.contains(sub[:, :2], fp, POINT_MARGIN)
+        claimed[idx[near]] = True
         near &= sub[:, 2] > c.z_top - fp.height + 0.5 * DIP  # not the plane it stands on
         inside = near & c.contains(sub[:, :2], fp, -PLANE_MARGIN)
         T = _pose(c, fp, sub, inside, T_cs)
         found.append(FoundCarton(c.template, T, c, points[idx[near]]))
-    return CartonSearch(found, support, res.considered)
+    return CartonSearch(found, support, res.considered, claimed)
 
 
 def _held(
@@ -362,22 +367,13 @@ def locate_cartons(
     noise = support_noise(points, res.support)
     limits = limits._replace(inlier_distance=max(limits.inlier_distance, NOISE_INLIERS * noise))
     bags, rejected = [], []
-    claimed = np.zeros(len(points), dtype=bool)
-    T_sc = inverse(res.support.T_camera_support())
-    xy = points @ T_sc[:2, :3].T + T_sc[:2, 3]
     # a support inferred under the tops (the deck out of sight) says nothing of how low their
     # bottoms are
     in_view = res.support if res.support.inferred_from is None else None
     parts = {k: template_parts(specs[k]) for k in {c.spec for c in res.cartons}}
-    x = np.ascontiguousarray(xy[:, 0])
     for i, c in enumerate(res.cartons):
         spec = specs[c.spec]
         ch = check_carton(c, spec, depth_index, limits, in_view, noise, parts[c.spec])
-        fp = footprint_of(spec)
-        # the footprint test on the points in its x range only (all of a frame's: ~2 ms each)
-        reach = np.hypot(fp.length / 2 + POINT_MARGIN, fp.width / 2 + POINT_MARGIN) + 1e-6
-        near = np.flatnonzero(np.abs(x - c.candidate.x) <= reach)
-        claimed[near[c.candidate.contains(xy[near], fp, POINT_MARGIN)]] = True
         T = T_frame_camera @ c.T_camera_bag
         if ch.check:
             rejected.append(Rejected(i, len(c.points), ch.confidence, ch.reason, ch.check, T))
@@ -403,5 +399,5 @@ def locate_cartons(
     t2 = time.perf_counter()
     timing = {"cartons_search": (t1 - t0) * 1000.0, "cartons_checks": (t2 - t1) * 1000.0}
     return CartonsResult(
-        bags, rejected, claimed, res.support, timing, noise, limits.inlier_distance
+        bags, rejected, res.claimed, res.support, timing, noise, limits.inlier_distance
     )

@@ -278,18 +278,19 @@ def _cells(cand: Candidate, hm: HeightMap, u: np.ndarray, v: np.ndarray) -> _Cel
 
 class TopCells(NamedTuple):
     """The top cells of one template's layer, row-major: their centres ``xy`` ``(K, 2)``,
-    heights ``z`` and map rows ``rows`` (non-decreasing)."""
+    heights ``z`` and flat indices ``flat`` on the map (increasing)."""
 
     xy: np.ndarray
     z: np.ndarray
-    rows: np.ndarray
+    flat: np.ndarray
 
     def within(self, hm: HeightMap, x: float, y: float, reach: float) -> np.ndarray:
         """The indices (ascending) of the cells whose centres lie within ``reach`` of
         ``(x, y)``, looked for only in the rows that can hold them."""
         r0, r1 = np.floor((np.array([y - reach, y + reach]) - hm.origin[1]) / hm.cell)
-        lo = int(np.searchsorted(self.rows, r0 - 1, side="left"))
-        hi = int(np.searchsorted(self.rows, r1 + 1, side="right"))
+        cols = hm.height.shape[1]
+        lo = int(np.searchsorted(self.flat, (r0 - 1) * cols, side="left"))
+        hi = int(np.searchsorted(self.flat, (r1 + 2) * cols, side="left"))
         xy = self.xy[lo:hi]
         return lo + np.flatnonzero(np.hypot(xy[:, 0] - x, xy[:, 1] - y) <= reach)
 
@@ -338,7 +339,7 @@ def _centres(hm: HeightMap, i: np.ndarray, j: np.ndarray) -> np.ndarray:
 
 def _cell_centres(hm: HeightMap, mask: np.ndarray) -> TopCells:
     i, j = np.nonzero(mask)
-    return TopCells(_centres(hm, i, j), hm.height[i, j], i)
+    return TopCells(_centres(hm, i, j), hm.height[i, j], i * mask.shape[1] + j)
 
 
 class Gradients(NamedTuple):
@@ -395,7 +396,7 @@ def refine(
     cells: TopCells,
     regions: Regions | None = None,
     cut: bool = False,
-    free: np.ndarray | None = None,
+    claimed: np.ndarray | None = None,
 ) -> Candidate:
     """``cand`` with its centre at the centroid of its top cells (those inside it within
     ``DIP`` of its top's plane: a carton's top less its rounded edges is symmetric about its
@@ -414,15 +415,15 @@ def refine(
     symmetric about its centre, so it keeps its centre (only its yaw and top plane are
     refined; ``fit_outline`` then fits the sides in view).
 
-    ``free``: ``(K,)`` bool over ``cells``, those no carton found so far holds (``None``:
-    all)."""
+    ``claimed``: ``hm``'s cells the cartons found so far hold (``None``: none), which are no
+    other's top."""
     fixed_yaw = False
     if regions is not None and not cut:
         start = _region_start(cand, fp, hm, regions)
         fixed_yaw, cand = start is not cand, start
     near = cells.within(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 0.05)
-    if free is not None:
-        near = near[free[near]]
+    if claimed is not None:
+        near = near[~claimed.ravel()[cells.flat[near]]]
     xy, z = cells.xy[near], cells.z[near]
     x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
     yaw0, lim = cand.yaw, np.radians(REFINE_YAW)
@@ -938,11 +939,10 @@ def search(
     seen = ndimage.binary_dilation(valid, iterations=SEEN_RADIUS)
     half_seen = 0.5 * (seen.astype(float) + valid)
     pool = []  # (score, x, y, yaw, template, layer)
-    tops, keys, fps, views, flat = {}, [], [], {}, {}
+    tops, keys, fps, views = {}, [], [], {}
     for t, fp in enumerate(footprints):
         for k, m in _layers(hm, fp, dips):
             tops[t, k] = (m, _cell_centres(hm, m))
-            flat[t, k] = np.flatnonzero(m)  # the top cells' flat indices, in their order
             keys.append((t, k))
             fps.append(fp)
             if view is not None:  # the cells in view at the layer's top
@@ -1005,8 +1005,9 @@ def search(
         t, k = start.template, start.layer
         seen = views.get((t, k))
         # a found carton's top is no other's
-        free = ~blocked.ravel()[flat[t, k]] if found else None
-        c = refine(start, fp, hm, grad, tops[t, k][1], regions[t, k], cut, free)
+        c = refine(
+            start, fp, hm, grad, tops[t, k][1], regions[t, k], cut, blocked if found else None
+        )
         fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut)
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             return None
