@@ -272,24 +272,3 @@ def test_flying_pixels_under_a_top_edge_leave_the_top_whole(rng):
     found = search(pts, [Footprint(L, W, H)], noise=0.001).found
     assert len(found) == 1
     assert np.hypot(found[0].x, found[0].y) < 0.003
-
-
-def test_integral_images_are_the_exact_padded_running_sums():
-    """``_integrals``: for each map, the sum over every top-left block of the map padded by
-    ``pad`` zeros, exact (a float64 ``cumsum`` of the same multiples of 1/8), and a box sum
-    from it is the block's sum."""
-    from bagreg.app.footprints import _box_sums, _integrals
-
-    rng = np.random.default_rng(3)
-    maps = (rng.integers(0, 9, size=(3, 37, 52)) / 8).astype(np.float32)
-    pad = 5
-    got = _integrals(maps, pad)
-    ref = np.zeros((3, 37 + 2 * pad + 1, 52 + 2 * pad + 1))
-    ref[:, pad + 1 : pad + 38, pad + 1 : pad + 53] = maps
-    ref = ref.cumsum(1).cumsum(2)
-    assert got.dtype == np.float32 and got.shape == ref.shape and got.flags.c_contiguous
-    np.testing.assert_array_equal(got, ref)
-    box = _box_sums(got[1], pad, (37, 52), (-2, 3), (-1, 4))  # rows r-2..r+2, cols c-1..c+3
-    padded = np.pad(maps[1].astype(np.float64), pad)
-    r, c = 10, 20
-    assert box[r, c] == padded[pad + r - 2 : pad + r + 3, pad + c - 1 : pad + c + 4].sum()

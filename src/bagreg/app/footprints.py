@@ -31,6 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from bagreg.app import kernels
+
 #: height-map cell (metres); the coarse search runs on cells ``COARSE`` times as wide
 CELL, COARSE = 0.005, 2
 #: a cell more than this below the highest cell within ``DIP_RADIUS`` is in a dip (a gap or
@@ -323,58 +325,9 @@ def _rotate(
     lo = np.clip(np.floor(on_grid.min(axis=0)).astype(int) - margin, 0, size)
     hi = np.clip(np.ceil(on_grid.max(axis=0)).astype(int) + 1 + margin, 0, size)
     offset = offset + M @ lo
-    gr = np.arange(hi[0] - lo[0], dtype=np.float64)
-    gc = np.arange(hi[1] - lo[1], dtype=np.float64)
-    i = np.rint(c * gr[:, None] + s * gc[None, :] + offset[0]).astype(np.int64)
-    j = np.rint(-s * gr[:, None] + c * gc[None, :] + offset[1]).astype(np.int64)
-    inside = (i >= 0) & (i < maps.shape[1]) & (j >= 0) & (j < maps.shape[2])
-    flat = np.where(inside, i * maps.shape[2] + j, 0)
-    out = maps.reshape(len(maps), -1)[:, flat] * inside  # (K, rows, cols)
+    rows, cols = (int(n) for n in hi - lo)
+    out = kernels.turn_maps(maps, rows, cols, c, s, offset[0], offset[1])
     return out, np.concatenate([M, offset[:, None]], axis=1)
-
-
-def _box_sums(
-    integral: np.ndarray,
-    pad: int,
-    shape: tuple[int, int],
-    rows: tuple[int, int],
-    cols: tuple[int, int],
-) -> np.ndarray:
-    """``shape``: for each grid cell ``(r, c)``, the sum of the map over rows
-    ``[r + rows[0], r + rows[1])`` and columns ``[c + cols[0], c + cols[1])``, from the
-    ``integral`` image of the map padded by ``pad`` on every side."""
-    (r0, r1), (c0, c1), (R, C) = rows, cols, shape
-    A = integral[pad + r0 : pad + r0 + R, pad + c0 : pad + c0 + C]
-    B = integral[pad + r0 : pad + r0 + R, pad + c1 : pad + c1 + C]
-    C_ = integral[pad + r1 : pad + r1 + R, pad + c0 : pad + c0 + C]
-    D = integral[pad + r1 : pad + r1 + R, pad + c1 : pad + c1 + C]
-    return D - B - C_ + A
-
-
-def _running_sums(a: np.ndarray) -> None:
-    """In place, ``a`` ``(R, M)`` becomes its running sums down the rows: one add of a whole
-    contiguous row at a time (NumPy's ``cumsum`` along an axis of a 3-D array is ~2x slower
-    here per pass)."""
-    for i in range(1, len(a)):
-        np.add(a[i], a[i - 1], out=a[i])
-
-
-def _integrals(maps: np.ndarray, pad: int) -> np.ndarray:
-    """``(K, R + 2 pad + 1, C + 2 pad + 1)`` the integral images of float32 ``maps``
-    ``(K, R, C)``, each padded by ``pad`` on every side. The maps hold multiples of 1/8 (2 x 2
-    means of 0, 1/2 and 1), whose float32 sums are exact to 2**21: any order of summation
-    gives the same integral. Both passes run down the rows of all the maps side by side (the
-    maps laid out row-major, then column-major): seven 290 x 290 maps in 1.7 ms, against 4.9
-    for ``np.cumsum`` over axes 1 and 2, and 1.4 for PyTorch's (whose import, ~1.3 s, a
-    cartons-only ``bagreg locate`` no longer pays)."""
-    K, R, C = maps.shape
-    rows, cols = R + 2 * pad + 1, C + 2 * pad + 1
-    a = np.zeros((rows, K, cols), dtype=np.float32)
-    a[pad + 1 : pad + 1 + R, :, pad + 1 : pad + 1 + C] = maps.transpose(1, 0, 2)
-    _running_sums(a.reshape(rows, K * cols))
-    b = np.ascontiguousarray(a.transpose(2, 1, 0))  # (cols, K, rows)
-    _running_sums(b.reshape(cols, K * rows))
-    return np.ascontiguousarray(b.transpose(1, 2, 0))
 
 
 def _pad(fp: Footprint, cell: float) -> int:
@@ -391,58 +344,60 @@ def score_maps(
     shape: tuple[int, int],
     fp: Footprint,
     cell: float,
+    floor: float = -np.inf,
 ) -> np.ndarray:
-    """``shape``: the score ``edge - FILL_WEIGHT * deficit`` of the axis-aligned footprint (length
-    along columns) indexed by each cell ``(r, c)`` (``coarse_candidates`` says where its centre
-    lies), from the integral images (``_integrals``, padded by at least ``_pad(fp, cell)``: more
-    adds only zeros) of float ``top``, ``valid`` and ``edge`` maps of that ``shape`` (fractions
-    of a cell: ``edge`` is 1 on a valid cell not on top, 1/2 on an invalid one within sight of
-    valid ones, 0 on top or unseen). ``edge``: the mean of the two lowest of the four strips'
-    just outside the sides; ``deficit``: the fraction of the core's valid cells not on top.
-    ``-inf`` where too little of the core is valid.
+    """``shape`` float32: the score ``edge - FILL_WEIGHT * deficit`` of the axis-aligned
+    footprint (length along columns) indexed by each cell ``(r, c)`` (``coarse_candidates``
+    says where its centre lies), from the integral images (``kernels.integrals``, padded by at
+    least ``_pad(fp, cell)``: more adds only zeros) of float ``top``, ``valid`` and ``edge``
+    maps of that ``shape`` (fractions of a cell: ``edge`` is 1 on a valid cell not on top, 1/2
+    on an invalid one within sight of valid ones, 0 on top or unseen). ``edge``: the mean of
+    the two lowest of the four strips' just outside the sides; ``deficit``: the fraction of
+    the core's valid cells not on top. ``-inf`` where too little of the core is valid.
 
     ``Ii``: the integral image of the fraction of each cell in the camera's view (``View.map``;
     ``edge`` must be 0 outside it), or ``None``. A footprint cut by the border is then scored on
     its part in view: valid over ``MIN_VALID`` of its core in view (and ``MIN_IN_VIEW`` of its
     core in view), each strip's edge over its cells in view, the strips with less than
-    ``SIDE_IN_VIEW`` of their length in view left out (at least two must be left)."""
+    ``SIDE_IN_VIEW`` of their length in view left out (at least two must be left).
+
+    ``floor``: a cell that cannot score that much (its core's top too small a fraction of its
+    valid cells) is left at ``-inf`` unscored."""
     L, W = round(fp.length / cell), round(fp.width / cell)
     m, w = round(CORE_MARGIN / cell), max(1, round(STRIP / cell))
     lr, lc = -(W // 2), -(L // 2)  # the footprint spans rows [r + lr, r + lr + W), cols ...
-    core = ((lr + m, lr + W - m), (lc + m, lc + L - m))
+    core = np.array([lr + m, lr + W - m, lc + m, lc + L - m])
     core_area = (W - 2 * m) * (L - 2 * m)
-    t, v = _box_sums(It, pad, shape, *core), _box_sums(Iv, pad, shape, *core)
-    sides = [  # strips just outside each side
-        ((lr - w, lr), (lc, lc + L)),
-        ((lr + W, lr + W + w), (lc, lc + L)),
-        ((lr, lr + W), (lc - w, lc)),
-        ((lr, lr + W), (lc + L, lc + L + w)),
-    ]
-    edges = []
-    in_view_sides = 0
-    for rows, cols in sides:
-        area = (rows[1] - rows[0]) * (cols[1] - cols[0])
-        e = _box_sums(Ie, pad, shape, rows, cols)
-        if Ii is None:
-            edges.append(e / area)
-            continue
-        seen = _box_sums(Ii, pad, shape, rows, cols)
-        ok = seen >= SIDE_IN_VIEW / cell * w
-        in_view_sides = in_view_sides + ok
-        # a side out of view is no evidence either way: 1, never among the two lowest
-        # while two sides are in view
-        edges.append(np.where(ok, e / np.maximum(seen, 1e-6), 1.0))
-    # the two lowest of the four sides (a sorting network: np.sort is ~10x slower here)
-    a, b = np.minimum(edges[0], edges[1]), np.maximum(edges[0], edges[1])
-    c, d = np.minimum(edges[2], edges[3]), np.maximum(edges[2], edges[3])
-    lowest, second = np.minimum(a, c), np.minimum(np.maximum(a, c), np.minimum(b, d))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        score = 0.5 * (lowest + second) - FILL_WEIGHT * (1.0 - t / v)
+    sides = np.array(  # strips just outside each side: rows, then columns
+        [
+            [lr - w, lr, lc, lc + L],
+            [lr + W, lr + W + w, lc, lc + L],
+            [lr, lr + W, lc - w, lc],
+            [lr, lr + W, lc + L, lc + L + w],
+        ]
+    )
+    areas = ((sides[:, 1] - sides[:, 0]) * (sides[:, 3] - sides[:, 2])).astype(np.float32)
+    # the thresholds rounded to float32, as NumPy compares a Python float with a float32 map
+    f32 = np.float32
     if Ii is None:
-        return np.where(v >= MIN_VALID * core_area, score, -np.inf)
-    in_view = _box_sums(Ii, pad, shape, *core)
-    ok = (v >= MIN_VALID * in_view) & (in_view >= MIN_IN_VIEW * core_area)
-    return np.where(ok & (in_view_sides >= 2), score, -np.inf)
+        consts = [f32(MIN_VALID * core_area), f32(0.0), f32(0.0), f32(FILL_WEIGHT)]
+    else:
+        consts = [f32(MIN_VALID), f32(MIN_IN_VIEW * core_area), f32(SIDE_IN_VIEW / cell * w)]
+        consts.append(f32(FILL_WEIGHT))
+    consts.append(f32(floor))
+    return kernels.score_map(
+        It,
+        Iv,
+        Ie,
+        It if Ii is None else Ii,
+        Ii is not None,
+        pad,
+        *shape,
+        core,
+        sides,
+        areas,
+        np.array(consts, dtype=np.float32),
+    )
 
 
 def _across(fp: Footprint) -> Footprint:
@@ -514,7 +469,7 @@ def coarse_candidates(
 
     def one_yaw(deg: float) -> list[tuple]:
         rot, A = _rotate(maps, np.radians(deg), size, pad)
-        integral = _integrals(rot, pad)  # every map's, once for all the footprints
+        integral = kernels.integrals(rot, pad)  # every map's, once for all the footprints
         got: list[tuple] = []
         for k, fp in enumerate(fps):
             at = per * k + 1
@@ -523,13 +478,18 @@ def coarse_candidates(
             for turn in (0, 1) if fp.turns > 90.0 else (0,):
                 f = _across(fp) if turn else fp
                 s = score_maps(
-                    integral[at], integral[0], integral[at + 1], view, pad, rot.shape[1:], f, cell
+                    integral[at],
+                    integral[0],
+                    integral[at + 1],
+                    view,
+                    pad,
+                    rot.shape[1:],
+                    f,
+                    cell,
+                    COARSE_MIN_SCORE,
                 )
                 nms = max(3, round(0.25 * fp.width / cell) | 1)
-                peak = (s >= COARSE_MIN_SCORE) & (
-                    s == ndimage.maximum_filter(s, size=nms, mode="constant", cval=-np.inf)
-                )
-                r, c = np.nonzero(peak)
+                r, c = kernels.peaks(s, nms, np.float32(COARSE_MIN_SCORE))
                 L, W = round(f.length / cell), round(f.width / cell)
                 # the footprint's centre relative to the cell it is indexed by (``score_maps``)
                 dr, dc = -(W // 2) + W / 2 - 0.5, -(L // 2) + L / 2 - 0.5
