@@ -160,3 +160,185 @@ def test_peaks_are_the_maximum_filter_maxima_over_the_floor(rng, size):
     assert len(want[0]) > 20
     np.testing.assert_array_equal(r, want[0])
     np.testing.assert_array_equal(c, want[1])
+
+
+# --- the search's per-candidate kernels, against the NumPy functions they replaced ---------
+
+from bagreg.app.footprints import Candidate, HeightMap  # noqa: E402
+from bagreg.app.instances_search import (  # noqa: E402
+    OUTLINE_MAX_INSET,
+    OUTLINE_REACH,
+    _core_uv,
+    _strip_uv,
+    outline_points,
+    score_own,
+    window,
+)
+
+FINE = 0.005  # the height map's cell
+
+
+def _read(rc, ok, m):
+    """A map's values at sample points (0 off the map; 1 everywhere for ``None``)."""
+    if m is None:
+        return np.ones(len(ok))
+    out = np.zeros(len(ok))
+    out[ok] = m[rc[:, 0], rc[:, 1]]
+    return out
+
+
+def _cells_ref(cand, hm, u, v):
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    u, v = u.ravel(), v.ravel()
+    xy = np.empty((len(u), 2))
+    xy[:, 0], xy[:, 1] = u * c - v * s + cand.x, u * s + v * c + cand.y
+    rc = hm.cell_of(xy)
+    ok = (rc[:, 0] >= 0) & (rc[:, 1] >= 0)
+    ok &= (rc[:, 0] < hm.height.shape[0]) & (rc[:, 1] < hm.height.shape[1])
+    return rc[ok], ok
+
+
+def _own_top_ref(cand, fp, hm, dips, band, grow=0.0):
+    out = np.zeros(hm.height.shape, dtype=bool)
+    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell + grow)
+    if len(w.xy) == 0:
+        return out
+    with np.errstate(invalid="ignore"):
+        near = np.abs(hm.height[w.index].ravel() - cand.top_height(w.xy)) <= band
+    out[w.index] = near.reshape(w.shape) & ~dips[w.index]
+    return out
+
+
+def _score_at_ref(cand, fp, hm, top, edge, view=None):
+    step = hm.cell
+    core = _cells_ref(cand, hm, *_core_uv(fp, step))
+    t, val = _read(*core, top), _read(*core, np.isfinite(hm.height))
+    seen = _read(*core, view)
+    if val.sum() < MIN_VALID * seen.sum() or seen.mean() < MIN_IN_VIEW:
+        return -np.inf
+    rows = len(np.arange(0.0, STRIP, step))
+    sides = []
+    for uu, vv in _strip_uv(fp, step):
+        strip = _cells_ref(cand, hm, uu, vv)
+        in_view = _read(*strip, view)
+        if in_view.sum() >= SIDE_IN_VIEW / step * rows:
+            sides.append(_read(*strip, edge).sum() / in_view.sum())
+    if len(sides) < 2:
+        return -np.inf
+    return float(np.sort(sides)[:2].mean() - FILL_WEIGHT * (1.0 - t.sum() / val.sum()))
+
+
+def _outline_ref(cand, fp, hm, dips, band, view=None, facing_depth=False):
+    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH)
+    none = np.zeros((0, 2))
+    if min(w.shape) < 3:
+        return none
+    win = _own_top_ref(cand, fp, hm, dips, band, 2 * OUTLINE_REACH)[w.index]
+    seen = None if view is None else view[w.index]
+    if seen is not None:
+        win = win & seen
+    flat = w.xy
+    lab, n = ndimage.label(win)
+    core = lab.ravel()[cand.contains(flat, fp, -CORE_MARGIN) & (lab.ravel() > 0)]
+    if n == 0 or len(core) == 0:
+        return none
+    depth = np.isfinite(hm.height[w.index])
+    hole = ~depth & cand.contains(flat, fp, -OUTLINE_MAX_INSET).reshape(win.shape)
+    if seen is not None:
+        hole &= seen
+    region = ndimage.binary_fill_holes((lab == np.bincount(core).argmax()) | hole)
+    reach = cand.contains(flat, fp, OUTLINE_REACH).reshape(win.shape)
+    pts = []
+    for axis in (0, 1):
+        for step in (-1, 1):
+            edge = region & ~np.roll(region, -step, axis=axis) & reach
+            if seen is not None:
+                edge &= np.roll(seen, -step, axis=axis)
+            if facing_depth:
+                edge &= np.roll(depth, -step, axis=axis)
+            border = [slice(None), slice(None)]
+            border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
+            edge[tuple(border)] = False
+            off = np.zeros(2)
+            off[1 - axis] = 0.5 * step * hm.cell
+            pts.append(flat[np.flatnonzero(edge.ravel())] + off)
+    return np.concatenate(pts)
+
+
+def _pallet(rng):
+    """A height map of four 0.4 x 0.3 x 0.2 m cartons, 4 mm apart, turned 3 degrees, their
+    edges rounded, with noise, dropouts, a label without depth and the map's border cutting
+    the last carton; the cartons' poses; and the cells in view."""
+    fp = Footprint(0.4, 0.3, 0.2)
+    ys, xs = np.mgrid[0:190, 0:230]
+    x, y = (xs + 0.5) * FINE, (ys + 0.5) * FINE
+    h = np.zeros(x.shape)
+    poses = []
+    yaw = np.radians(3.0)
+    for i, j in [(0, 0), (0, 1), (1, 0), (1, 1)]:
+        cx, cy = 0.25 + j * 0.404 * np.cos(yaw), 0.2 + i * 0.304 + j * 0.404 * np.sin(yaw)
+        u = (x - cx) * np.cos(yaw) + (y - cy) * np.sin(yaw)
+        v = -(x - cx) * np.sin(yaw) + (y - cy) * np.cos(yaw)
+        edge = np.minimum(fp.length / 2 - np.abs(u), fp.width / 2 - np.abs(v))
+        h = np.where(edge >= 0, 0.2 - 0.015 * np.clip(1 - edge / 0.012, 0, 1), h)
+        poses.append((cx, cy, yaw))
+    h += rng.normal(0, 0.002, h.shape)
+    h[rng.random(h.shape) < 0.05] = np.nan
+    h[40:60, 60:90] = np.nan  # a dark label
+    view = np.ones(h.shape, dtype=bool)
+    view[:, 200:] = False
+    return HeightMap(h, np.zeros(2), FINE), fp, poses, view
+
+
+def _candidates(rng, poses):
+    out = []
+    for cx, cy, yaw in poses:
+        for _ in range(4):
+            dx, dy = rng.normal(0, 0.01, 2)
+            out.append(
+                Candidate(
+                    0,
+                    cx + dx,
+                    cy + dy,
+                    yaw + np.radians(rng.normal(0, 4)),
+                    0.2 + rng.normal(0, 0.003),
+                    1,
+                    0.0,
+                    tuple(rng.normal(0, 0.01, 2)),
+                )
+            )
+    return out
+
+
+@pytest.mark.parametrize("with_view", [False, True])
+def test_own_score_is_score_at_on_the_own_top(rng, with_view):
+    hm, fp, poses, view = _pallet(rng)
+    dips = np.zeros(hm.height.shape, dtype=bool)
+    dips[100:110, :] = True  # claimed cells, say
+    seen_all = ndimage.binary_dilation(np.isfinite(hm.height), iterations=2)
+    half_seen = 0.5 * (seen_all.astype(float) + np.isfinite(hm.height))
+    view = view if with_view else None
+    scores = []
+    for cand in _candidates(rng, poses):
+        own = _own_top_ref(cand, fp, hm, dips, 0.015)
+        edge = half_seen - own if view is None else (half_seen - own) * view
+        want = _score_at_ref(cand, fp, hm, own, edge, view)
+        got = score_own(cand, fp, hm, dips, 0.015, half_seen, view)
+        assert got == want
+        scores.append(got)
+    assert np.isfinite(scores).sum() > 8 and max(scores) > 0.2
+
+
+@pytest.mark.parametrize("with_view", [False, True])
+@pytest.mark.parametrize("facing_depth", [False, True])
+def test_outline_points_are_the_whole_map_expressions(rng, with_view, facing_depth):
+    hm, fp, poses, view = _pallet(rng)
+    dips = np.zeros(hm.height.shape, dtype=bool)
+    view = view if with_view else None
+    total = 0
+    for cand in _candidates(rng, poses):
+        want = _outline_ref(cand, fp, hm, dips, 0.015, view, facing_depth)
+        got = outline_points(cand, fp, hm, dips, 0.015, view, facing_depth)
+        np.testing.assert_array_equal(got, want)
+        total += len(got)
+    assert total > 1000

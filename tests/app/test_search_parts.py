@@ -12,11 +12,11 @@ from bagreg.app.instances_search import (
     _free_fills,
     _strip_uv,
     _view_samples,
-    fill_holes,
     fit_yaw,
     regions_of,
     window,
 )
+from bagreg.app.kernels import fill_holes
 
 CELL = 0.005
 

@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from bagreg.app import kernels
 from bagreg.app.footprints import (
     CELL,
     CORE_MARGIN,
@@ -184,36 +185,43 @@ def overlapping(
     return ~sep
 
 
-def score_at(
+def score_own(
     cand: Candidate,
     fp: Footprint,
     hm: HeightMap,
-    top: np.ndarray,
-    edge: np.ndarray,
+    blocked: np.ndarray,
+    band: float,
+    half_seen: np.ndarray,
     view: np.ndarray | None = None,
 ) -> float:
-    """``score_maps``' score of one footprint at ``cand``'s pose, on the full-resolution
-    ``top`` (bool) and ``edge`` (float, as ``score_maps``') maps, sampled every cell; with
-    ``view`` (bool, the cells in view; ``edge`` 0 outside it), on its part in view as
-    ``score_maps`` scores it."""
+    """``score_maps``' score of one footprint at ``cand``'s pose against its own top: on the
+    full-resolution map, sampled every cell, its top the cells ``kernels.own_score`` marks
+    (within ``band`` of its top's plane, not ``blocked``), its edge map ``half_seen - top`` (as
+    ``score_maps``': 1 on a valid cell not on top, 1/2 on an invalid one within sight of valid
+    ones); with ``view`` (bool, the cells in view), on its part in view as ``score_maps``
+    scores it. (Compiled: ``kernels.own_score``.)"""
     step = hm.cell
-    u, v = _core_uv(fp, step)
-    core = _cells(cand, hm, u, v)  # each grid's cells found once, then read on every map
-    t, val, seen = core.read(top), core.read(np.isfinite(hm.height)), core.read(view)
-    if val.sum() < MIN_VALID * seen.sum() or seen.mean() < MIN_IN_VIEW:
-        return -np.inf
     rows = len(np.arange(0.0, STRIP, step))  # each strip's cells across
-    sides = []
-    for uu, vv in _strip_uv(fp, step):
-        strip = _cells(cand, hm, uu, vv)
-        in_view = strip.read(view)
-        # a side out of view says nothing
-        if in_view.sum() >= SIDE_IN_VIEW / step * rows:
-            sides.append(strip.read(edge).sum() / in_view.sum())
-    if len(sides) < 2:
-        return -np.inf
-    lowest = np.sort(sides)[:2].mean()
-    return float(lowest - FILL_WEIGHT * (1.0 - t.sum() / val.sum()))
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    pose = np.array([cand.x, cand.y, c, s, cand.z_top, *cand.slope])
+    reach = np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell  # as ``_own_top``'s window
+    consts = np.array([MIN_VALID, MIN_IN_VIEW, SIDE_IN_VIEW / step * rows, FILL_WEIGHT])
+    return float(
+        kernels.own_score(
+            pose,
+            hm.height,
+            blocked,
+            half_seen,
+            blocked if view is None else view,
+            view is not None,
+            np.array([*hm.origin, hm.cell]),
+            band,
+            reach,
+            tuple(g.ravel() for g in _core_uv(fp, step)),
+            tuple(tuple(g.ravel() for g in strip) for strip in _strip_uv(fp, step)),
+            consts,
+        )
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -246,34 +254,6 @@ def _core_uv(fp: Footprint, step: float) -> tuple[np.ndarray, np.ndarray]:
     u, v = np.meshgrid(np.arange(-hl, hl, step) + step / 2, np.arange(-hw, hw, step) + step / 2)
     u.flags.writeable = v.flags.writeable = False
     return u, v
-
-
-class _Cells(NamedTuple):
-    """The height-map cells under some footprint points (``_cells``)."""
-
-    rc: np.ndarray  # (K, 2) row, col of the points on the map
-    ok: np.ndarray  # (N,) which points are on the map
-
-    def read(self, m: np.ndarray | None) -> np.ndarray:
-        """Map ``m``'s values at the points, flattened: 0 off the map; 1 everywhere when
-        ``m`` is ``None``."""
-        if m is None:  # everything in view
-            return np.ones(len(self.ok))
-        out = np.zeros(len(self.ok), dtype=float)
-        out[self.ok] = m[self.rc[:, 0], self.rc[:, 1]]
-        return out
-
-
-def _cells(cand: Candidate, hm: HeightMap, u: np.ndarray, v: np.ndarray) -> _Cells:
-    """The cells of ``hm`` under footprint points ``u, v`` of ``cand``'s pose."""
-    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
-    u, v = u.ravel(), v.ravel()  # footprint (u, v) -> support (x, y), by column
-    xy = np.empty((len(u), 2))
-    xy[:, 0], xy[:, 1] = u * c - v * s + cand.x, u * s + v * c + cand.y
-    rc = hm.cell_of(xy)
-    r, col = rc[:, 0], rc[:, 1]
-    ok = (r >= 0) & (col >= 0) & (r < hm.height.shape[0]) & (col < hm.height.shape[1])
-    return _Cells(rc[ok], ok)
 
 
 class TopCells(NamedTuple):
@@ -313,13 +293,19 @@ class Window(NamedTuple):
     shape: tuple[int, int]
 
 
-def window(hm: HeightMap, x: float, y: float, half: float) -> Window:
-    """The cells of ``hm`` within the square ``half`` metres either side of ``(x, y)`` (fewer
-    at the map's edges; none where the square misses it)."""
+def _bounds(hm: HeightMap, x: float, y: float, half: float) -> tuple[int, int, int, int]:
+    """``(r0, r1, c0, c1)``: the rows and columns of ``window``."""
     lo = np.maximum(hm.cell_of(np.array([[x - half, y - half]]))[0], 0)
     hi = np.minimum(hm.cell_of(np.array([[x + half, y + half]]))[0] + 1, hm.height.shape)
     hi = np.maximum(hi, lo)
     (r0, c0), (r1, c1) = lo.tolist(), hi.tolist()
+    return r0, r1, c0, c1
+
+
+def window(hm: HeightMap, x: float, y: float, half: float) -> Window:
+    """The cells of ``hm`` within the square ``half`` metres either side of ``(x, y)`` (fewer
+    at the map's edges; none where the square misses it)."""
+    r0, r1, c0, c1 = _bounds(hm, x, y, half)
     # the centres by broadcasting a row of x and a column of y (as ``_centres``, whose grid
     # of indices costs ~3x more)
     xy = np.empty((r1 - r0, c1 - c0, 2))
@@ -523,22 +509,6 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     return best(coarse + np.radians(np.arange(-1.0, 1.05, 0.1)))
 
 
-def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """``mask`` with its holes filled, as ``scipy.ndimage.binary_fill_holes`` fills them (the
-    cells off it that no 4-connected path off it joins to the border), by labelling what is
-    off it once instead of flooding it from the border cell by cell (~2x faster here)."""
-    from scipy import ndimage
-
-    off, n = ndimage.label(~mask)
-    if n == 0:
-        return mask.copy()
-    outside = np.zeros(n + 1, dtype=bool)
-    for edge in (off[0], off[-1], off[:, 0], off[:, -1]):
-        outside[edge] = True
-    outside[0] = False  # the mask itself
-    return ~outside[off]
-
-
 def outline_points(
     cand: Candidate,
     fp: Footprint,
@@ -558,44 +528,27 @@ def outline_points(
     that side has no points; nor where it meets the frame's border (``view``: the cells in view;
     the region's edge there is the border's, not its own). ``facing_depth``: only the edges
     where the cell beyond has depth (a dip or a drop, not a dropout)."""
-    from scipy import ndimage
-
-    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH)
-    none = np.zeros((0, 2))
-    if min(w.shape) < 3:
-        return none
-    win = _own_top(cand, fp, hm, dips, band, 2 * OUTLINE_REACH)[w.index]
-    seen = None if view is None else view[w.index]
-    if seen is not None:  # a region joined to another along the border is two
-        win = win & seen
-    flat = w.xy
-    lab, n = ndimage.label(win)
-    core = lab.ravel()[cand.contains(flat, fp, -CORE_MARGIN) & (lab.ravel() > 0)]
-    if n == 0 or len(core) == 0:
-        return none
-    # the top's holes (a dark label returns no depth) are top, also where they reach its
-    # rounded edge: no cell without depth deeper inside than an edge's inset is outline
-    depth = np.isfinite(hm.height[w.index])
-    hole = ~depth & cand.contains(flat, fp, -OUTLINE_MAX_INSET).reshape(win.shape)
-    if seen is not None:  # (in view: beyond the frame's border nothing was seen)
-        hole &= seen
-    region = fill_holes((lab == np.bincount(core).argmax()) | hole)
-    reach = cand.contains(flat, fp, OUTLINE_REACH).reshape(win.shape)
-    pts = []
-    for axis in (0, 1):  # neighbours along rows (y), then along columns (x)
-        for step in (-1, 1):
-            edge = region & ~np.roll(region, -step, axis=axis) & reach
-            if seen is not None:  # what lies beyond is in view
-                edge &= np.roll(seen, -step, axis=axis)
-            if facing_depth:
-                edge &= np.roll(depth, -step, axis=axis)
-            border = [slice(None), slice(None)]  # the window's border is no outline
-            border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
-            edge[tuple(border)] = False
-            off = np.zeros(2)
-            off[1 - axis] = 0.5 * step * hm.cell
-            pts.append(flat[np.flatnonzero(edge.ravel())] + off)
-    return np.concatenate(pts)
+    r0, r1, c0, c1 = _bounds(
+        hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH
+    )
+    if min(r1 - r0, c1 - c0) < 3:
+        return np.zeros((0, 2))
+    hl, hw = fp.length / 2, fp.width / 2
+    margins = (-CORE_MARGIN, -OUTLINE_MAX_INSET, OUTLINE_REACH)  # as ``Candidate.contains``
+    halves = np.array([[hl + m for m in margins], [hw + m for m in margins]])
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    return kernels.outline_points(
+        np.array([cand.x, cand.y, c, s, cand.z_top, *cand.slope]),
+        hm.height,
+        dips,
+        dips if view is None else view,
+        view is not None,
+        facing_depth,
+        np.array([*hm.origin, hm.cell]),
+        np.array([r0, r1, c0, c1]),
+        band,
+        halves,
+    )
 
 
 def fit_outline(
@@ -814,27 +767,6 @@ def cut_by_view(cand: Candidate, fp: Footprint, view: View | None) -> bool:
     return bool(view.sees(xyz).mean() < CUT_IN_VIEW)
 
 
-def _own_top(
-    cand: Candidate,
-    fp: Footprint,
-    hm: HeightMap,
-    dips: np.ndarray,
-    band: float,
-    grow: float = 0.0,
-) -> np.ndarray:
-    """``(R, C)`` bool: cells within ``band`` of ``cand``'s top plane and not in a dip, in the
-    window ``score_at`` looks at (its footprint and strips), grown by ``grow`` metres; False
-    elsewhere."""
-    out = np.zeros(hm.height.shape, dtype=bool)
-    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + STRIP + hm.cell + grow)
-    if len(w.xy) == 0:
-        return out
-    with np.errstate(invalid="ignore"):
-        near = np.abs(hm.height[w.index].ravel() - cand.top_height(w.xy)) <= band
-    out[w.index] = near.reshape(w.shape) & ~dips[w.index]
-    return out
-
-
 def _free_fills(
     x: np.ndarray, y: np.ndarray, yaw: np.ndarray, fp: Footprint, hm: HeightMap, free: np.ndarray
 ) -> np.ndarray:
@@ -842,15 +774,9 @@ def _free_fills(
     poses of footprint ``fp`` (centres ``x, y``, ``yaw``: ``(K,)``) on ``free`` cells (cells
     off the map count as not free), all at once: a found carton's neighbours' starts."""
     u, v = (a.ravel() for a in _core_uv(fp, hm.cell))
-    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-    px = u * c - v * s + np.asarray(x)[:, None]  # as ``_cells``: (u, v) @ R + (x, y)
-    py = u * s + v * c + np.asarray(y)[:, None]
-    # as ``HeightMap.cell_of``, on the (K, M) grids
-    row = np.floor((py - hm.origin[1]) / hm.cell).astype(np.int64)
-    col = np.floor((px - hm.origin[0]) / hm.cell).astype(np.int64)
-    rows, cols = free.shape
-    ok = (row >= 0) & (col >= 0) & (row < rows) & (col < cols)
-    return (free.ravel()[np.where(ok, row * cols + col, 0)] & ok).mean(axis=1)
+    x, y, yaw = (np.asarray(a, dtype=np.float64) for a in (x, y, yaw))
+    grid = np.array([*hm.origin, hm.cell])
+    return kernels.free_fills(x, y, np.cos(yaw), np.sin(yaw), u, v, grid, free)
 
 
 def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
@@ -1017,10 +943,7 @@ def search(
         # and a rounded edge's fall, 1-2 cm lower, so the strips outside a carton's sides
         # look like top and its true pose scores ~0)
         def fine(c: Candidate) -> float:
-            own = _own_top(c, fp, hm, blocked, band)
-            if seen is None:
-                return score_at(c, fp, hm, own, half_seen - own)
-            return score_at(c, fp, hm, own, (half_seen - own) * seen, seen)
+            return score_own(c, fp, hm, blocked, band, half_seen, seen)
 
         if cut:  # its outline's pose: the refinement kept the coarse centre
             c = fitted

@@ -163,3 +163,278 @@ def peaks(s: np.ndarray, size: int, floor: float) -> tuple[np.ndarray, np.ndarra
                 rr.append(r)
                 cc.append(c)
     return np.array(rr, dtype=np.int64), np.array(cc, dtype=np.int64)
+
+
+@_jit
+def _cell(px: float, py: float, ox: float, oy: float, cell: float) -> tuple[int, int]:
+    """The ``(row, col)`` of support-frame point ``(px, py)`` (``HeightMap.cell_of``)."""
+    return np.int64(np.floor((py - oy) / cell)), np.int64(np.floor((px - ox) / cell))
+
+
+@_jit
+def _own(
+    height: np.ndarray,
+    blocked: np.ndarray,
+    r: int,
+    c: int,
+    pose: np.ndarray,
+    ox: float,
+    oy: float,
+    cell: float,
+    band: float,
+) -> bool:
+    """Whether cell ``(r, c)`` is the candidate's own top (``instances_search._own_top``):
+    within ``band`` of its top's plane at the cell's centre and not ``blocked``."""
+    x, y, z_top, sx, sy = pose[0], pose[1], pose[4], pose[5], pose[6]
+    xc, yc = ox + (c + 0.5) * cell, oy + (r + 0.5) * cell
+    return (
+        abs(height[r, c] - (z_top + ((xc - x) * sx + (yc - y) * sy))) <= band
+        and not (blocked[r, c])
+    )
+
+
+@_jit
+def own_score(
+    pose: np.ndarray,
+    height: np.ndarray,
+    blocked: np.ndarray,
+    half_seen: np.ndarray,
+    view: np.ndarray,
+    use_view: bool,
+    grid: np.ndarray,
+    band: float,
+    reach: float,
+    core: tuple,
+    strips: tuple,
+    consts: np.ndarray,
+) -> float:
+    """``instances_search.score_at`` of the candidate at ``pose`` ``(x, y, cos yaw, sin yaw,
+    z_top, slope x, slope y)`` against its own top (``_own_top`` within ``reach`` metres of its
+    centre, on the window that function reads): the top map its own top cells, the edge map
+    ``(half_seen - own) * view``.
+
+    ``grid``: the height map's origin ``(x, y)`` and cell; ``core``: the core's sample points
+    ``(u, v)`` (footprint frame); ``strips``: the four strips' ``(u, v)``; ``consts``:
+    ``MIN_VALID``, ``MIN_IN_VIEW``, a strip's least in-view count, ``FILL_WEIGHT``."""
+    R, C = height.shape
+    ox, oy, cell = grid[0], grid[1], grid[2]
+    x, y, co, si = pose[0], pose[1], pose[2], pose[3]
+    # the window ``_own_top`` marks own cells in (``instances_search.window``)
+    r_lo, c_lo = _cell(x - reach, y - reach, ox, oy, cell)
+    r_hi, c_hi = _cell(x + reach, y + reach, ox, oy, cell)
+    r_lo, c_lo = max(r_lo, 0), max(c_lo, 0)
+    r_hi, c_hi = min(r_hi + 1, R), min(c_hi + 1, C)
+    r_hi, c_hi = max(r_hi, r_lo), max(c_hi, c_lo)
+    u, v = core
+    t = val = seen = 0.0
+    for k in range(len(u)):
+        r, c = _cell(u[k] * co - v[k] * si + x, u[k] * si + v[k] * co + y, ox, oy, cell)
+        if r < 0 or c < 0 or r >= R or c >= C:
+            continue
+        own = r_lo <= r < r_hi and c_lo <= c < c_hi
+        if own and _own(height, blocked, r, c, pose, ox, oy, cell, band):
+            t += 1.0
+        if np.isfinite(height[r, c]):
+            val += 1.0
+        if not use_view or view[r, c]:
+            seen += 1.0
+    if not use_view:
+        seen = float(len(u))
+    if val < consts[0] * seen or seen / len(u) < consts[1]:
+        return -np.inf
+    sides = np.empty(4)
+    n = 0
+    for k in range(4):
+        su, sv = strips[k]
+        edge = in_view = 0.0
+        for i in range(len(su)):
+            r, c = _cell(su[i] * co - sv[i] * si + x, su[i] * si + sv[i] * co + y, ox, oy, cell)
+            if r < 0 or c < 0 or r >= R or c >= C:
+                continue
+            if use_view and not view[r, c]:
+                continue
+            in_view += 1.0
+            own = r_lo <= r < r_hi and c_lo <= c < c_hi
+            own = own and _own(height, blocked, r, c, pose, ox, oy, cell, band)
+            edge += half_seen[r, c] - (1.0 if own else 0.0)
+        if not use_view:
+            in_view = float(len(su))
+        if in_view >= consts[2]:
+            sides[n] = edge / in_view
+            n += 1
+    if n < 2:
+        return -np.inf
+    lowest = np.sort(sides[:n])
+    return (lowest[0] + lowest[1]) / 2 - consts[3] * (1.0 - t / val)
+
+
+@_jit
+def free_fills(
+    x: np.ndarray,
+    y: np.ndarray,
+    c: np.ndarray,
+    s: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    grid: np.ndarray,
+    free: np.ndarray,
+) -> np.ndarray:
+    """``(K,)`` ``instances_search._free_fills``: the fraction of the core points ``(u, v)``
+    of each of K poses (centres ``x, y``, yaw's ``c``osine and ``s``ine) on ``free`` cells."""
+    R, C = free.shape
+    ox, oy, cell = grid[0], grid[1], grid[2]
+    out = np.empty(len(x))
+    for k in range(len(x)):
+        n = 0
+        for i in range(len(u)):
+            px = u[i] * c[k] - v[i] * s[k] + x[k]
+            py = u[i] * s[k] + v[i] * c[k] + y[k]
+            r, col = _cell(px, py, ox, oy, cell)
+            if 0 <= r < R and 0 <= col < C and free[r, col]:
+                n += 1
+        out[k] = n / len(u)
+    return out
+
+
+@_jit
+def _inside(xc: float, yc: float, pose: np.ndarray, half_l: float, half_w: float) -> bool:
+    """Whether ``(xc, yc)`` lies in the footprint ``2 half_l x 2 half_w`` at ``pose``
+    (``Candidate.contains``)."""
+    dx, dy = xc - pose[0], yc - pose[1]
+    c, s = pose[2], pose[3]
+    return abs(dx * c + dy * s) <= half_l and abs(dy * c - dx * s) <= half_w
+
+
+@_jit
+def _labels(mask: np.ndarray) -> np.ndarray:
+    """The 4-connected regions of ``mask`` numbered from 1 in the order their first cells
+    come row by row (as ``scipy.ndimage.label`` numbers them), 0 off it."""
+    R, C = mask.shape
+    lab = np.zeros((R, C), dtype=np.int64)
+    stack = np.empty(R * C, dtype=np.int64)
+    n = 0
+    for r0 in range(R):
+        for c0 in range(C):
+            if not mask[r0, c0] or lab[r0, c0]:
+                continue
+            n += 1
+            lab[r0, c0] = n
+            top = 0
+            stack[0] = r0 * C + c0
+            top = 1
+            while top:
+                top -= 1
+                r, c = divmod(stack[top], C)
+                for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                    rr, cc = r + dr, c + dc
+                    if 0 <= rr < R and 0 <= cc < C and mask[rr, cc] and not lab[rr, cc]:
+                        lab[rr, cc] = n
+                        stack[top] = rr * C + cc
+                        top += 1
+    return lab
+
+
+@_jit
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``mask`` with the cells off it that no 4-connected path off it joins to the border
+    added (``scipy.ndimage.binary_fill_holes``)."""
+    R, C = mask.shape
+    out = np.ones((R, C), dtype=np.bool_)
+    stack = np.empty(R * C, dtype=np.int64)
+    top = 0
+    for r in range(R):
+        for c in range(C):
+            if (r == 0 or c == 0 or r == R - 1 or c == C - 1) and not mask[r, c] and out[r, c]:
+                out[r, c] = False
+                stack[top] = r * C + c
+                top += 1
+    while top:
+        top -= 1
+        r, c = divmod(stack[top], C)
+        for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            rr, cc = r + dr, c + dc
+            if 0 <= rr < R and 0 <= cc < C and not mask[rr, cc] and out[rr, cc]:
+                out[rr, cc] = False
+                stack[top] = rr * C + cc
+                top += 1
+    return out
+
+
+@_jit
+def outline_points(
+    pose: np.ndarray,
+    height: np.ndarray,
+    dips: np.ndarray,
+    view: np.ndarray,
+    use_view: bool,
+    facing_depth: bool,
+    grid: np.ndarray,
+    window: np.ndarray,
+    band: float,
+    halves: np.ndarray,
+) -> np.ndarray:
+    """``(K, 2)`` ``instances_search.outline_points`` of the candidate at ``pose`` ``(x, y,
+    cos yaw, sin yaw, z_top, slope x, slope y)`` on the cells ``window`` ``(r0, r1, c0, c1)``.
+
+    ``grid``: the height map's origin ``(x, y)`` and cell; ``halves`` ``(2, 3)``: the half
+    length and width of the footprint shrunk by ``CORE_MARGIN``, shrunk by
+    ``OUTLINE_MAX_INSET`` and grown by ``OUTLINE_REACH``."""
+    ox, oy, cell = grid[0], grid[1], grid[2]
+    r0, r1, c0, c1 = window[0], window[1], window[2], window[3]
+    R, C = r1 - r0, c1 - c0
+    win = np.zeros((R, C), dtype=np.bool_)
+    for i in range(R):
+        for j in range(C):
+            r, c = r0 + i, c0 + j
+            win[i, j] = _own(height, dips, r, c, pose, ox, oy, cell, band) and (
+                not use_view or view[r, c]
+            )
+    lab = _labels(win)
+    n = lab.max()
+    count = np.zeros(n + 1, dtype=np.int64)
+    for i in range(R):
+        for j in range(C):
+            if lab[i, j] > 0:
+                xc, yc = ox + (c0 + j + 0.5) * cell, oy + (r0 + i + 0.5) * cell
+                if _inside(xc, yc, pose, halves[0, 0], halves[1, 0]):
+                    count[lab[i, j]] += 1
+    if n == 0 or count.max() == 0:
+        return np.zeros((0, 2))
+    own = np.argmax(count)
+    region = np.zeros((R, C), dtype=np.bool_)
+    reach = np.zeros((R, C), dtype=np.bool_)
+    for i in range(R):
+        for j in range(C):
+            r, c = r0 + i, c0 + j
+            xc, yc = ox + (c + 0.5) * cell, oy + (r + 0.5) * cell
+            # the top's holes (no depth) deeper inside than an edge's inset are top
+            hole = not np.isfinite(height[r, c]) and (not use_view or view[r, c])
+            hole = hole and _inside(xc, yc, pose, halves[0, 1], halves[1, 1])
+            region[i, j] = lab[i, j] == own or hole
+            reach[i, j] = _inside(xc, yc, pose, halves[0, 2], halves[1, 2])
+    region = fill_holes(region)
+    pts = []
+    for axis in range(2):  # neighbours along rows (y), then along columns (x)
+        for step in (-1, 1):
+            di, dj = (step, 0) if axis == 0 else (0, step)
+            off = 0.5 * step * cell
+            for i in range(R):
+                for j in range(C):
+                    ii, jj = i + di, j + dj
+                    if ii < 0 or jj < 0 or ii >= R or jj >= C:  # the window's border
+                        continue
+                    if not (region[i, j] and not region[ii, jj] and reach[i, j]):
+                        continue
+                    if use_view and not view[r0 + ii, c0 + jj]:  # beyond, in view
+                        continue
+                    if facing_depth and not np.isfinite(height[r0 + ii, c0 + jj]):
+                        continue
+                    xc, yc = ox + (c0 + j + 0.5) * cell, oy + (r0 + i + 0.5) * cell
+                    if axis == 0:
+                        pts.append((xc, yc + off))
+                    else:
+                        pts.append((xc + off, yc))
+    out = np.empty((len(pts), 2))
+    for k in range(len(pts)):
+        out[k, 0], out[k, 1] = pts[k]
+    return out
