@@ -164,16 +164,24 @@ def test_peaks_are_the_maximum_filter_maxima_over_the_floor(rng, size):
 
 # --- the search's per-candidate kernels, against the NumPy functions they replaced ---------
 
-from bagreg.app.footprints import Candidate, HeightMap  # noqa: E402
+from bagreg.app.footprints import DIP, Candidate, HeightMap  # noqa: E402
 from bagreg.app.instances_search import (  # noqa: E402
+    EDGE_BAND,
     OUTLINE_MAX_INSET,
     OUTLINE_REACH,
+    OWN_MARGIN,
+    REFINE_ROUNDS,
+    REFINE_YAW,
+    _cell_centres,
     _core_uv,
     _strip_uv,
+    gradients,
     outline_points,
+    refine,
     score_own,
     window,
 )
+from bagreg.app.support import MAX_TILT_DEG  # noqa: E402
 
 FINE = 0.005  # the height map's cell
 
@@ -342,3 +350,88 @@ def test_outline_points_are_the_whole_map_expressions(rng, with_view, facing_dep
         np.testing.assert_array_equal(got, want)
         total += len(got)
     assert total > 1000
+
+
+def _top_plane_ref(cand, xy, z):
+    keep = np.ones(len(z), dtype=bool)
+    for _ in range(2):
+        if keep.sum() < 10:
+            break
+        a = np.column_stack([xy[keep, 0] - cand.x, xy[keep, 1] - cand.y, np.ones(keep.sum())])
+        sx, sy, z0 = np.linalg.lstsq(a, z[keep], rcond=None)[0]
+        if np.hypot(sx, sy) > np.tan(np.radians(MAX_TILT_DEG)):
+            return cand._replace(z_top=float(np.median(z)), slope=(0.0, 0.0))
+        cand = cand._replace(z_top=float(z0), slope=(float(sx), float(sy)))
+        keep = np.abs(z - cand.top_height(xy)) <= DIP
+    return cand
+
+
+def _edge_yaw_ref(cand, fp, hm, grad):
+    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + EDGE_BAND)
+    xy = w.xy
+    band = cand.contains(xy, fp, EDGE_BAND) & ~cand.contains(xy, fp, -EDGE_BAND)
+    gx, gy = grad.gx[w.index].ravel()[band], grad.gy[w.index].ravel()[band]
+    inward = (gx * (cand.x - xy[band, 0]) + gy * (cand.y - xy[band, 1])) > 0
+    gx, gy = gx[inward], gy[inward]
+    w = gx**2 + gy**2
+    if w.sum() <= 0:
+        return cand.yaw
+    theta = np.arctan2(gy, gx)
+    phi = 0.25 * np.arctan2((w * np.sin(4 * theta)).sum(), (w * np.cos(4 * theta)).sum())
+    return cand.yaw + float((phi - cand.yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4)
+
+
+def _refine_ref(cand, fp, hm, grad, xy, z, cut):
+    yaw0, lim = cand.yaw, np.radians(REFINE_YAW)
+    inside = cand.contains(xy, fp)
+    if inside.sum() < 10:
+        return cand
+    cand = _top_plane_ref(cand._replace(z_top=float(np.median(z[inside]))), xy[inside], z[inside])
+    for _ in range(REFINE_ROUNDS):
+        before = cand
+        inside = cand.contains(xy, fp, margin=OWN_MARGIN)
+        inside &= np.abs(z - cand.top_height(xy)) <= DIP
+        if inside.sum() < 10:
+            return cand
+        if not cut:
+            cand = cand._replace(x=float(xy[inside, 0].mean()), y=float(xy[inside, 1].mean()))
+        cand = _top_plane_ref(cand, xy[inside], z[inside])
+        yaw = _edge_yaw_ref(cand, fp, hm, grad)
+        cand = cand._replace(yaw=float(np.clip(yaw, yaw0 - lim, yaw0 + lim)))
+        if cand == before:
+            break
+    return cand
+
+
+@pytest.mark.parametrize("cut", [False, True])
+def test_refine_is_the_numpy_refinement(rng, cut):
+    """The compiled rounds sum in another order than NumPy: equal to 1e-9 m and radians."""
+    hm, fp, poses, _ = _pallet(rng)
+    grad = gradients(hm)
+    top = np.abs(hm.height - 0.2) <= 0.02
+    cells = _cell_centres(hm, top)
+    moved = 0.0
+    for cand in _candidates(rng, poses):
+        near = cells.within(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 0.05)
+        want = _refine_ref(cand, fp, hm, grad, cells.xy[near], cells.z[near], cut)
+        got = refine(cand, fp, hm, grad, cells, cut=cut)
+        np.testing.assert_allclose(
+            [got.x, got.y, got.yaw, got.z_top, *got.slope],
+            [want.x, want.y, want.yaw, want.z_top, *want.slope],
+            rtol=0,
+            atol=1e-9,
+        )
+        moved = max(moved, np.hypot(got.x - cand.x, got.y - cand.y), abs(got.yaw - cand.yaw))
+    assert moved > 0.01  # the rounds did move the candidates
+
+
+def test_fit_yaw_counts_are_direct_counts(rng):
+    xy = rng.uniform(-0.3, 0.3, (500, 2))
+    yaws = np.radians(np.arange(-45.0, 45.0, 1.0))
+    got = kernels.yaw_counts(
+        xy[:, 0].copy(), xy[:, 1].copy(), np.cos(yaws), np.sin(yaws), 0.2, 0.15
+    )
+    for k, a in enumerate(yaws):
+        c, s = np.cos(a), np.sin(a)
+        u, v = xy[:, 0] * c + xy[:, 1] * s, xy[:, 1] * c - xy[:, 0] * s
+        assert got[k] == ((np.abs(u) <= 0.2) & (np.abs(v) <= 0.15)).sum()

@@ -355,25 +355,6 @@ def gradients(hm: HeightMap) -> Gradients:
     return Gradients(gx * scale, gy * scale)
 
 
-def _edge_yaw(cand: Candidate, fp: Footprint, hm: HeightMap, grad: Gradients) -> float:
-    """The yaw (radians, the equivalent nearest ``cand.yaw`` modulo 90 degrees) of the edges
-    around ``cand``: the fourfold mean direction of the height gradients on a band about its
-    sides that point into it (its own rounded edges and drops, not its neighbours', whose
-    gradients point away), weighted by their squared magnitude."""
-    w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + EDGE_BAND)
-    xy = w.xy
-    band = cand.contains(xy, fp, EDGE_BAND) & ~cand.contains(xy, fp, -EDGE_BAND)
-    gx, gy = grad.gx[w.index].ravel()[band], grad.gy[w.index].ravel()[band]
-    inward = (gx * (cand.x - xy[band, 0]) + gy * (cand.y - xy[band, 1])) > 0
-    gx, gy = gx[inward], gy[inward]
-    w = gx**2 + gy**2
-    if w.sum() <= 0:
-        return cand.yaw
-    theta = np.arctan2(gy, gx)
-    phi = 0.25 * np.arctan2((w * np.sin(4 * theta)).sum(), (w * np.cos(4 * theta)).sum())
-    return cand.yaw + float((phi - cand.yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4)
-
-
 def refine(
     cand: Candidate,
     fp: Footprint,
@@ -410,29 +391,26 @@ def refine(
     near = cells.within(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 0.05)
     if claimed is not None:
         near = near[~claimed.ravel()[cells.flat[near]]]
-    xy, z = cells.xy[near], cells.z[near]
-    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
-    yaw0, lim = cand.yaw, np.radians(REFINE_YAW)
-    inside = cand.contains(xy, fp)
-    if inside.sum() < 10:
-        return cand
-    cand = _top_plane(cand._replace(z_top=float(np.median(z[inside]))), xy[inside], z[inside])
-    for _ in range(REFINE_ROUNDS):
-        before = cand
-        inside = cand.contains(xy, fp, margin=OWN_MARGIN)
-        inside &= np.abs(z - cand.top_height(xy)) <= DIP
-        if inside.sum() < 10:
-            return cand
-        if not cut:
-            cx, cy = x[inside].mean(), y[inside].mean()
-            cand = cand._replace(x=float(cx), y=float(cy))
-        cand = _top_plane(cand, xy[inside], z[inside])
-        if not fixed_yaw:  # (the region's own yaw: the edges' gradients would only blur it)
-            yaw = _edge_yaw(cand, fp, hm, grad)
-            cand = cand._replace(yaw=float(np.clip(yaw, yaw0 - lim, yaw0 + lim)))
-        if cand == before:  # a fixed point: a round is a function of the candidate alone
-            break
-    return cand
+    from bagreg.app.support import MAX_TILT_DEG
+
+    xy = cells.xy[near]
+    consts = [fp.length / 2, fp.width / 2, OWN_MARGIN, DIP, np.tan(np.radians(MAX_TILT_DEG))]
+    consts += [EDGE_BAND, np.radians(REFINE_YAW)]
+    pose = kernels.refine(
+        np.array([cand.x, cand.y, cand.yaw, cand.z_top, *cand.slope]),
+        np.ascontiguousarray(xy[:, 0]),
+        np.ascontiguousarray(xy[:, 1]),
+        cells.z[near],
+        grad.gx,
+        grad.gy,
+        np.array([*hm.origin, hm.cell]),
+        np.array(consts),
+        REFINE_ROUNDS,
+        cut,
+        fixed_yaw,
+    )
+    x, y, yaw, z_top, sx, sy = (float(a) for a in pose)
+    return cand._replace(x=x, y=y, yaw=yaw, z_top=z_top, slope=(sx, sy))
 
 
 class Regions(NamedTuple):
@@ -479,10 +457,6 @@ def _region_start(cand: Candidate, fp: Footprint, hm: HeightMap, regions: Region
     return c._replace(yaw=fit_yaw(rxy - [c.x, c.y], fp, cand.yaw, 0.5 * fp.turns))
 
 
-#: cells per pass of ``fit_yaw``'s counts (3x faster than all at once here)
-FIT_YAW_CHUNK = 256
-
-
 def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     """The yaw (radians) within ``span`` degrees of ``yaw`` at which the footprint, centred
     on the origin, holds the most of the cells ``xy`` ``(N, 2)`` (a region's cells about its
@@ -491,12 +465,7 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     top's yaw (its corners stick out when it is turned)."""
 
     def best(yaws: np.ndarray) -> float:
-        c, s = np.cos(yaws), np.sin(yaws)
-        count = np.zeros(len(yaws), dtype=np.int64)
-        for i in range(0, len(xy), FIT_YAW_CHUNK):  # (chunk, K) arrays stay in the cache
-            x, y = xy[i : i + FIT_YAW_CHUNK, :1], xy[i : i + FIT_YAW_CHUNK, 1:]
-            u, v = x * c + y * s, y * c - x * s  # along each yaw, and across
-            count += ((np.abs(u) <= fp.length / 2) & (np.abs(v) <= fp.width / 2)).sum(axis=0)
+        count = kernels.yaw_counts(x, y, np.cos(yaws), np.sin(yaws), fp.length / 2, fp.width / 2)
         top = np.flatnonzero(count == count.max())
         return float(yaws[top].mean()) if np.ptp(top) <= len(top) else float(yaws[top[0]])
 
@@ -505,6 +474,7 @@ def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     xy = xy[np.hypot(xy[:, 0], xy[:, 1]) > min(fp.length, fp.width) / 2]
     if len(xy) == 0:
         return yaw
+    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
     coarse = best(yaw + np.radians(np.arange(-span, span + 0.5, 1.0)))
     return best(coarse + np.radians(np.arange(-1.0, 1.05, 0.1)))
 
@@ -777,34 +747,6 @@ def _free_fills(
     x, y, yaw = (np.asarray(a, dtype=np.float64) for a in (x, y, yaw))
     grid = np.array([*hm.origin, hm.cell])
     return kernels.free_fills(x, y, np.cos(yaw), np.sin(yaw), u, v, grid, free)
-
-
-def _top_plane(cand: Candidate, xy: np.ndarray, z: np.ndarray) -> Candidate:
-    """``cand`` with its top's plane (``z_top`` over its centre, ``slope``) fitted by least
-    squares to top cells ``xy`` ``(K, 2)``, ``z`` ``(K,)``, then again on those within ``DIP``
-    of the first fit; a slope steeper than ``support.MAX_TILT_DEG`` is no resting package's
-    and leaves the top level at the cells' median."""
-    from bagreg.app.support import MAX_TILT_DEG
-
-    keep = np.ones(len(z), dtype=bool)
-    x, y = np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])  # gathers 2x faster
-    for _ in range(2):
-        if keep.sum() < 10:
-            break
-        dx, dy, zk = x[keep] - cand.x, y[keep] - cand.y, z[keep]
-        sxx, sxy, syy, sx1, sy1 = dx @ dx, dx @ dy, dy @ dy, dx.sum(), dy.sum()
-        ata = np.array([[sxx, sxy, sx1], [sxy, syy, sy1], [sx1, sy1, float(len(zk))]])
-        atz = np.array([dx @ zk, dy @ zk, zk.sum()])
-        try:  # the normal equations: a 3 x 3 solve, ~5x faster than lstsq's SVD here
-            sx, sy, z0 = np.linalg.solve(ata, atz)
-        except np.linalg.LinAlgError:  # the cells on one line
-            a = np.column_stack([dx, dy, np.ones(len(zk))])
-            sx, sy, z0 = np.linalg.lstsq(a, zk, rcond=None)[0]
-        if np.hypot(sx, sy) > np.tan(np.radians(MAX_TILT_DEG)):
-            return cand._replace(z_top=float(np.median(z)), slope=(0.0, 0.0))
-        cand = cand._replace(z_top=float(z0), slope=(float(sx), float(sy)))
-        keep = np.abs(z - cand.top_height(xy)) <= DIP
-    return cand
 
 
 def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, np.ndarray]]:

@@ -172,6 +172,17 @@ def _cell(px: float, py: float, ox: float, oy: float, cell: float) -> tuple[int,
 
 
 @_jit
+def _bounds(x: float, y: float, half: float, grid: np.ndarray, R: int, C: int):
+    """``(r0, r1, c0, c1)``: the rows and columns of the cells within the square ``half``
+    either side of ``(x, y)`` (``instances_search.window``)."""
+    r0, c0 = _cell(x - half, y - half, grid[0], grid[1], grid[2])
+    r1, c1 = _cell(x + half, y + half, grid[0], grid[1], grid[2])
+    r0, c0 = max(r0, 0), max(c0, 0)
+    r1, c1 = min(r1 + 1, R), min(c1 + 1, C)
+    return r0, max(r1, r0), c0, max(c1, c0)
+
+
+@_jit
 def _own(
     height: np.ndarray,
     blocked: np.ndarray,
@@ -219,12 +230,8 @@ def own_score(
     R, C = height.shape
     ox, oy, cell = grid[0], grid[1], grid[2]
     x, y, co, si = pose[0], pose[1], pose[2], pose[3]
-    # the window ``_own_top`` marks own cells in (``instances_search.window``)
-    r_lo, c_lo = _cell(x - reach, y - reach, ox, oy, cell)
-    r_hi, c_hi = _cell(x + reach, y + reach, ox, oy, cell)
-    r_lo, c_lo = max(r_lo, 0), max(c_lo, 0)
-    r_hi, c_hi = min(r_hi + 1, R), min(c_hi + 1, C)
-    r_hi, c_hi = max(r_hi, r_lo), max(c_hi, c_lo)
+    # the window ``_own_top`` marked own cells in
+    r_lo, r_hi, c_lo, c_hi = _bounds(x, y, reach, grid, R, C)
     u, v = core
     t = val = seen = 0.0
     for k in range(len(u)):
@@ -437,4 +444,190 @@ def outline_points(
     out = np.empty((len(pts), 2))
     for k in range(len(pts)):
         out[k, 0], out[k, 1] = pts[k]
+    return out
+
+
+@_jit
+def _inside_yaw(px, py, x, y, c, s, half_l, half_w) -> bool:
+    """Whether ``(px, py)`` lies in the ``2 half_l x 2 half_w`` footprint centred on
+    ``(x, y)`` whose length runs along ``(c, s)``."""
+    dx, dy = px - x, py - y
+    return abs(dx * c + dy * s) <= half_l and abs(dy * c - dx * s) <= half_w
+
+
+@_jit
+def _solve3(a: np.ndarray, b: np.ndarray) -> tuple[bool, np.ndarray]:
+    """``a x = b`` for a 3 x 3 ``a`` by Gaussian elimination with partial pivoting (as
+    LAPACK's ``gesv``); ``False`` where a pivot is exactly 0 (singular)."""
+    m = np.empty((3, 4))
+    m[:, :3], m[:, 3] = a, b
+    for k in range(3):
+        p = k + np.argmax(np.abs(m[k:, k]))
+        if m[p, k] == 0.0:
+            return False, np.zeros(3)
+        if p != k:
+            for j in range(4):
+                m[k, j], m[p, j] = m[p, j], m[k, j]
+        for i in range(k + 1, 3):
+            f = m[i, k] / m[k, k]
+            for j in range(k, 4):
+                m[i, j] -= f * m[k, j]
+    x = np.empty(3)
+    for i in range(2, -1, -1):
+        t = m[i, 3]
+        for j in range(i + 1, 3):
+            t -= m[i, j] * x[j]
+        x[i] = t / m[i, i]
+    return True, x
+
+
+@_jit
+def _top_plane(pose: np.ndarray, x, y, z, dip: float, max_slope: float) -> None:
+    """In place, ``pose`` ``(x, y, yaw, z_top, slope x, slope y)`` with its top's plane fitted
+    by least squares to the cells ``x, y, z``, then again on those within ``dip`` of the
+    first fit; a slope over ``max_slope`` leaves the top level at the cells' median
+    (``instances_search.refine``)."""
+    n = len(z)
+    keep = np.ones(n, dtype=np.bool_)
+    for _ in range(2):
+        k = 0
+        sxx = sxy = syy = sx1 = sy1 = sxz = syz = sz = 0.0
+        for i in range(n):
+            if keep[i]:
+                dx, dy = x[i] - pose[0], y[i] - pose[1]
+                sxx += dx * dx
+                sxy += dx * dy
+                syy += dy * dy
+                sx1 += dx
+                sy1 += dy
+                sxz += dx * z[i]
+                syz += dy * z[i]
+                sz += z[i]
+                k += 1
+        if k < 10:
+            break
+        a = np.array([[sxx, sxy, sx1], [sxy, syy, sy1], [sx1, sy1, float(k)]])
+        ok, sol = _solve3(a, np.array([sxz, syz, sz]))
+        if not ok:  # the cells on one line: the least-squares solution of least norm
+            dx = np.empty((k, 3))
+            zk = np.empty(k)
+            j = 0
+            for i in range(n):
+                if keep[i]:
+                    dx[j, 0], dx[j, 1], dx[j, 2], zk[j] = x[i] - pose[0], y[i] - pose[1], 1.0, z[i]
+                    j += 1
+            sol = np.linalg.lstsq(dx, zk)[0]
+        if np.hypot(sol[0], sol[1]) > max_slope:
+            pose[3], pose[4], pose[5] = np.median(z), 0.0, 0.0
+            return
+        pose[3], pose[4], pose[5] = sol[2], sol[0], sol[1]
+        for i in range(n):
+            top = pose[3] + ((x[i] - pose[0]) * pose[4] + (y[i] - pose[1]) * pose[5])
+            keep[i] = abs(z[i] - top) <= dip
+
+
+@_jit
+def _edge_yaw(pose, gx, gy, grid, half_l, half_w, band) -> float:
+    """The yaw of the edges around the footprint at ``pose`` (``instances_search.refine``):
+    the fourfold mean direction of the height gradients ``gx, gy`` on the band ``band`` either
+    side of its sides that point into it, weighted by their squared magnitude; the
+    equivalent nearest its yaw modulo 90 degrees."""
+    R, C = gx.shape
+    ox, oy, cell = grid[0], grid[1], grid[2]
+    x, y, yaw = pose[0], pose[1], pose[2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    r0, r1, c0, c1 = _bounds(x, y, np.hypot(2 * half_l, 2 * half_w) / 2 + band, grid, R, C)
+    ws = sin4 = cos4 = 0.0
+    for r in range(r0, r1):
+        yc = oy + (r + 0.5) * cell
+        for q in range(c0, c1):
+            xc = ox + (q + 0.5) * cell
+            if not _inside_yaw(xc, yc, x, y, c, s, half_l + band, half_w + band):
+                continue
+            if _inside_yaw(xc, yc, x, y, c, s, half_l - band, half_w - band):
+                continue
+            ex, ey = gx[r, q], gy[r, q]
+            if not ex * (x - xc) + ey * (y - yc) > 0:
+                continue
+            w = ex * ex + ey * ey
+            theta = np.arctan2(ey, ex)
+            ws += w
+            sin4 += w * np.sin(4 * theta)
+            cos4 += w * np.cos(4 * theta)
+    if ws <= 0:
+        return yaw
+    phi = 0.25 * np.arctan2(sin4, cos4)
+    return yaw + ((phi - yaw + np.pi / 4) % (np.pi / 2) - np.pi / 4)
+
+
+@_jit
+def refine(
+    pose: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    gx: np.ndarray,
+    gy: np.ndarray,
+    grid: np.ndarray,
+    consts: np.ndarray,
+    rounds: int,
+    cut: bool,
+    fixed_yaw: bool,
+) -> np.ndarray:
+    """``instances_search.refine``'s rounds on the top cells ``x, y, z`` near the candidate at
+    ``pose`` ``(x, y, yaw, z_top, slope x, slope y)``: the refined pose.
+
+    ``consts``: the footprint's half length and width, ``OWN_MARGIN``, ``DIP``, the largest
+    slope (``support.MAX_TILT_DEG``), ``EDGE_BAND``, ``REFINE_YAW`` (radians)."""
+    half_l, half_w, margin, dip = consts[0], consts[1], consts[2], consts[3]
+    max_slope, band, lim = consts[4], consts[5], consts[6]
+    pose = pose.copy()
+    yaw0 = pose[2]
+    n = len(z)
+    inside = np.zeros(n, dtype=np.bool_)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    for i in range(n):
+        inside[i] = _inside_yaw(x[i], y[i], pose[0], pose[1], c, s, half_l, half_w)
+    if inside.sum() < 10:
+        return pose
+    pose[3] = np.median(z[inside])
+    _top_plane(pose, x[inside], y[inside], z[inside], dip, max_slope)
+    for _ in range(rounds):
+        before = pose.copy()
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        k = 0
+        mx = my = 0.0
+        for i in range(n):
+            top = pose[3] + ((x[i] - pose[0]) * pose[4] + (y[i] - pose[1]) * pose[5])
+            near = _inside_yaw(x[i], y[i], pose[0], pose[1], c, s, half_l + margin, half_w + margin)
+            inside[i] = near and abs(z[i] - top) <= dip
+            if inside[i]:
+                mx += x[i]
+                my += y[i]
+                k += 1
+        if k < 10:
+            return pose
+        if not cut:
+            pose[0], pose[1] = mx / k, my / k
+        _top_plane(pose, x[inside], y[inside], z[inside], dip, max_slope)
+        if not fixed_yaw:  # (the region's own yaw: the edges' gradients would only blur it)
+            yaw = _edge_yaw(pose, gx, gy, grid, half_l, half_w, band)
+            pose[2] = min(max(yaw, yaw0 - lim), yaw0 + lim)
+        if (pose == before).all():  # a fixed point: a round is a function of the pose alone
+            break
+    return pose
+
+
+@_jit
+def yaw_counts(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, half_l, half_w):
+    """``(K,)`` for each of K yaws (cosines ``c``, sines ``s``), how many of the points
+    ``x, y`` the ``2 half_l x 2 half_w`` footprint centred on the origin holds."""
+    out = np.zeros(len(c), dtype=np.int64)
+    for k in range(len(c)):
+        n = 0
+        for i in range(len(x)):
+            u, v = x[i] * c[k] + y[i] * s[k], y[i] * c[k] - x[i] * s[k]
+            if abs(u) <= half_l and abs(v) <= half_w:
+                n += 1
+        out[k] = n
     return out
