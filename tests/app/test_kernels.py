@@ -48,27 +48,33 @@ def _turned_ref(maps, rows, cols, c, s, off_i, off_j):
     return maps.reshape(len(maps), -1)[:, flat] * inside
 
 
+def _integral_ref(maps, pad):
+    """Float64 integral images of ``maps`` padded by ``pad`` zeros (exact on 1/8s)."""
+    K, R, C = maps.shape
+    ref = np.zeros((K, R + 2 * pad + 1, C + 2 * pad + 1))
+    ref[:, pad + 1 : pad + 1 + R, pad + 1 : pad + 1 + C] = maps
+    return ref.cumsum(1).cumsum(2)
+
+
 @pytest.mark.parametrize("deg", [0.0, 5.0, 37.0, 85.0])
-def test_turned_maps_are_the_nearest_cells(rng, deg):
+def test_turned_integrals_are_those_of_the_nearest_cells(rng, deg):
+    """The maps turned (nearest cell, 0 outside), then their padded integral images: for
+    each map, the exact sum over every top-left block (a float64 ``cumsum`` of the same
+    multiples of 1/8)."""
     maps = _maps(rng, 3)
     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
     args = (70, 95, c, s, -12.3, 20.6)
-    got = kernels.turn_maps(maps, *args)
-    np.testing.assert_array_equal(got, _turned_ref(maps, *args))
-    assert got.dtype == np.float32 and (got == 0).any() and (got == 1).any()
+    turned = _turned_ref(maps, *args)
+    assert (turned == 0).any() and (turned == 1).any()
+    got = kernels.turned_integrals(maps, *args, 5)
+    assert got.dtype == np.float32
+    np.testing.assert_array_equal(got, _integral_ref(turned, 5))
 
 
-def test_integral_images_are_the_exact_padded_running_sums(rng):
-    """For each map, the sum over every top-left block of the map padded by ``pad`` zeros,
-    exact (a float64 ``cumsum`` of the same multiples of 1/8)."""
-    maps = _maps(rng, 3, (37, 52))
-    pad = 5
-    got = kernels.integrals(maps, pad)
-    ref = np.zeros((3, 37 + 2 * pad + 1, 52 + 2 * pad + 1))
-    ref[:, pad + 1 : pad + 38, pad + 1 : pad + 53] = maps
-    ref = ref.cumsum(1).cumsum(2)
-    assert got.dtype == np.float32 and got.shape == ref.shape
-    np.testing.assert_array_equal(got, ref)
+def _integrals(maps, pad):
+    """Integral images by ``kernels.turned_integrals`` unturned."""
+    R, C = maps.shape[1:]
+    return kernels.turned_integrals(maps, R, C, 1.0, 0.0, 0.0, 0.0, pad)
 
 
 def _box_ref(integral, pad, shape, rows, cols):
@@ -132,7 +138,7 @@ def test_score_maps_equal_the_whole_map_expressions(rng, with_view, fp):
     view[:, 2 * L :] = 0.0  # a border through the pallet
     view[:5] = 0.5
     pad = _pad(fp, CELL) + 2
-    It, Iv, Ie, Ii = (kernels.integrals(m[None], pad)[0] for m in (top, valid, edge, view))
+    It, Iv, Ie, Ii = (_integrals(m[None], pad)[0] for m in (top, valid, edge, view))
     Ii = Ii if with_view else None
     ref = _score_ref(It, Iv, Ie, Ii, pad, top.shape, fp, CELL)
     got = score_maps(It, Iv, Ie, Ii, pad, top.shape, fp, CELL)

@@ -305,14 +305,15 @@ def top_mask(hm: HeightMap, top: float, band: float, dips: np.ndarray) -> np.nda
         return (np.abs(hm.height - top) <= band) & ~dips
 
 
-def _rotate(
-    maps: np.ndarray, yaw: float, size: int, margin: int = 0
-) -> tuple[np.ndarray, np.ndarray]:
-    """``maps`` ``(K, R, C)`` resampled (nearest cell, 0 outside) on a grid whose columns run
-    along ``yaw`` and rows along ``yaw + 90``: the part, ``margin`` cells wider all round, of
-    a ``size x size`` grid centred on the maps' centre that holds the turned maps; and the
-    ``(2, 3)`` affine taking ``(row, col, 1)`` of that grid to ``(row, col)`` of ``maps``.
-    (Nearest, not bilinear: the maps are already 2x2 averages, and it is ~5x faster.)"""
+def _turned_integrals(
+    maps: np.ndarray, yaw: float, size: int, pad: int
+) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
+    """The integral images (``kernels.turned_integrals``, padded by ``pad``) of ``maps``
+    ``(K, R, C)`` resampled (nearest cell, 0 outside) on a grid whose columns run along
+    ``yaw`` and rows along ``yaw + 90``: the part, ``pad`` cells wider all round, of a
+    ``size x size`` grid centred on the maps' centre that holds the turned maps; that part's
+    ``(rows, cols)``; and the ``(2, 3)`` affine taking ``(row, col, 1)`` of it to ``(row,
+    col)`` of ``maps``. (Nearest, not bilinear: the maps are already 2x2 averages.)"""
     c, s = np.cos(yaw), np.sin(yaw)
     M = np.array([[c, s], [-s, c]])  # (r, c') -> (i, j): i = c r + s c', j = -s r + c c'
     centre_in = (np.array(maps.shape[1:]) - 1) / 2
@@ -322,12 +323,12 @@ def _rotate(
         [[i, j] for i in (-0.5, maps.shape[1] - 0.5) for j in (-0.5, maps.shape[2] - 0.5)]
     )
     on_grid = (corners - offset) @ M
-    lo = np.clip(np.floor(on_grid.min(axis=0)).astype(int) - margin, 0, size)
-    hi = np.clip(np.ceil(on_grid.max(axis=0)).astype(int) + 1 + margin, 0, size)
+    lo = np.clip(np.floor(on_grid.min(axis=0)).astype(int) - pad, 0, size)
+    hi = np.clip(np.ceil(on_grid.max(axis=0)).astype(int) + 1 + pad, 0, size)
     offset = offset + M @ lo
     rows, cols = (int(n) for n in hi - lo)
-    out = kernels.turn_maps(maps, rows, cols, c, s, offset[0], offset[1])
-    return out, np.concatenate([M, offset[:, None]], axis=1)
+    integral = kernels.turned_integrals(maps, rows, cols, c, s, offset[0], offset[1], pad)
+    return integral, (rows, cols), np.concatenate([M, offset[:, None]], axis=1)
 
 
 def _pad(fp: Footprint, cell: float) -> int:
@@ -348,7 +349,7 @@ def score_maps(
 ) -> np.ndarray:
     """``shape`` float32: the score ``edge - FILL_WEIGHT * deficit`` of the axis-aligned
     footprint (length along columns) indexed by each cell ``(r, c)`` (``coarse_candidates``
-    says where its centre lies), from the integral images (``kernels.integrals``, padded by at
+    says where its centre lies), from the integral images (``_turned_integrals``, padded by at
     least ``_pad(fp, cell)``: more adds only zeros) of float ``top``, ``valid`` and ``edge``
     maps of that ``shape`` (fractions of a cell: ``edge`` is 1 on a valid cell not on top, 1/2
     on an invalid one within sight of valid ones, 0 on top or unseen). ``edge``: the mean of
@@ -468,8 +469,8 @@ def coarse_candidates(
     pad = max(_pad(f, cell) for fp in fps for f in (fp, _across(fp)))
 
     def one_yaw(deg: float) -> list[tuple]:
-        rot, A = _rotate(maps, np.radians(deg), size, pad)
-        integral = kernels.integrals(rot, pad)  # every map's, once for all the footprints
+        # every map's integral image, once for all the footprints
+        integral, shape, A = _turned_integrals(maps, np.radians(deg), size, pad)
         got: list[tuple] = []
         for k, fp in enumerate(fps):
             at = per * k + 1
@@ -483,7 +484,7 @@ def coarse_candidates(
                     integral[at + 1],
                     view,
                     pad,
-                    rot.shape[1:],
+                    shape,
                     f,
                     cell,
                     COARSE_MIN_SCORE,

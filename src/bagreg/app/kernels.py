@@ -21,41 +21,39 @@ _jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
 
 
 @_jit
-def turn_maps(
-    maps: np.ndarray, rows: int, cols: int, c: float, s: float, off_i: float, off_j: float
+def turned_integrals(
+    maps: np.ndarray,
+    rows: int,
+    cols: int,
+    c: float,
+    s: float,
+    off_i: float,
+    off_j: float,
+    pad: int,
 ) -> np.ndarray:
-    """``(K, rows, cols)``: ``maps`` ``(K, R, C)`` at the nearest cell to
-    ``(c r + s q + off_i, -s r + c q + off_j)`` for each grid cell ``(r, q)``, 0 outside."""
+    """``(K, rows + 2 pad + 1, cols + 2 pad + 1)`` float32: the integral images, each padded
+    by ``pad`` zeros on every side, of ``maps`` ``(K, R, C)`` turned onto a ``rows x cols``
+    grid: at grid cell ``(r, q)``, the maps' nearest cell to ``(c r + s q + off_i, -s r + c q
+    + off_j)`` (0 outside). The running sums run down the rows, then along them; the maps
+    hold multiples of 1/8 (2 x 2 means of 0, 1/2 and 1), whose float32 sums are exact to
+    2**21, so any order of summation gives the same integral."""
     K, R, C = maps.shape
-    out = np.zeros((K, rows, cols), dtype=maps.dtype)
+    out = np.zeros((K, rows + 2 * pad + 1, cols + 2 * pad + 1), dtype=np.float32)
     for r in range(rows):
         for q in range(cols):
             i = np.int64(np.rint(c * r + s * q + off_i))
             j = np.int64(np.rint(-s * r + c * q + off_j))
             if 0 <= i < R and 0 <= j < C:
                 for k in range(K):
-                    out[k, r, q] = maps[k, i, j]
-    return out
-
-
-@_jit
-def integrals(maps: np.ndarray, pad: int) -> np.ndarray:
-    """``(K, R + 2 pad + 1, C + 2 pad + 1)`` float32: the integral images of ``maps``
-    ``(K, R, C)``, each padded by ``pad`` zeros on every side (running sums down the rows,
-    then along them)."""
-    K, R, C = maps.shape
-    rows, cols = R + 2 * pad + 1, C + 2 * pad + 1
-    out = np.zeros((K, rows, cols), dtype=np.float32)
+                    out[k, pad + 1 + r, pad + 1 + q] = maps[k, i, j]
     for k in range(K):
-        for i in range(R):
-            for j in range(C):
-                out[k, pad + 1 + i, pad + 1 + j] = maps[k, i, j]
-        for i in range(1, rows):
-            for j in range(cols):
-                out[k, i, j] += out[k, i - 1, j]
-        for i in range(rows):
-            for j in range(1, cols):
-                out[k, i, j] += out[k, i, j - 1]
+        a = out[k]
+        for i in range(1, a.shape[0]):
+            for j in range(a.shape[1]):
+                a[i, j] += a[i - 1, j]
+        for i in range(a.shape[0]):
+            for j in range(1, a.shape[1]):
+                a[i, j] += a[i, j - 1]
     return out
 
 
