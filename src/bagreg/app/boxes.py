@@ -23,6 +23,9 @@ from bagreg.geometry import inverse, make_transform
 
 #: a carton's points are those within this of its footprint (its rounded edges, sides)
 POINT_MARGIN = 0.01
+#: the frame's points are binned by x this wide (metres, at least) to find those a carton's
+#: footprint can hold
+X_BIN = 0.01
 #: a carton's top within this (metres) of a nearer support plane's height lies in it
 #: (``_held``)
 COPLANAR_TOP = 0.02
@@ -129,15 +132,24 @@ def find_cartons(
     support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3].found, tried, heights))
     found = []
     claimed = np.zeros(len(points), dtype=bool)
-    # each carton looks only at the points in its x range (the frame's points sorted by x
-    # once: 13 cartons' footprint tests over all of a frame's points took ~100 ms)
-    by_x = np.argsort(pts_s[:, 0], kind="stable")
-    xs = pts_s[by_x, 0]
+    # each carton looks only at the points in its x range (13 cartons' footprint tests over
+    # all of a frame's points took ~100 ms): the points sorted once by x in bins (int16
+    # keys, which NumPy's stable sort sorts by radix: 5x faster than sorting the x)
+    x0 = float(pts_s[:, 0].min()) if len(pts_s) else 0.0
+    span = float(pts_s[:, 0].max()) - x0 if len(pts_s) else 0.0
+    x_bin = max(X_BIN, span / 32000)
+
+    def key(x: np.ndarray) -> np.ndarray:
+        return np.floor((x - x0) / x_bin)
+
+    by_x = np.argsort(key(pts_s[:, 0]).astype(np.int16), kind="stable")
+    keys = key(pts_s[by_x, 0])
     for c in res.found:
         fp = fps[c.template]
         reach = np.hypot(fp.length / 2 + POINT_MARGIN, fp.width / 2 + POINT_MARGIN) + 1e-6
-        lo, hi = np.searchsorted(xs, [c.x - reach, c.x + reach])
-        idx = np.sort(by_x[lo:hi])  # in the points' order
+        lo = int(np.searchsorted(keys, key(np.array(c.x - reach)), side="left"))
+        hi = int(np.searchsorted(keys, key(np.array(c.x + reach)), side="right"))
+        idx = np.sort(by_x[lo:hi])  # in the points' order (a few more than those in range)
         sub = pts_s[idx]
         near = c.contains(sub[:, :2], fp, POINT_MARGIN)
         claimed[idx[near]] = True
