@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from bagreg.errors import BagregError
+from bagreg.io.types import finite_rows
 
 #: points within this distance of the calibrated floor plane are floor candidates: wider than
 #: an offset and the far noise (stereo at 3 m: ~11 mm), narrower than a pallet deck's 0.1 m
@@ -69,7 +70,7 @@ def measure_depth_bias(points: np.ndarray, T_base_camera: np.ndarray, floor_z: f
     points around it, then the mean of those points."""
     pts = np.asarray(points, np.float64)
     pts = pts[:: -(-len(pts) // SAMPLE_POINTS) or 1]
-    pts = pts[np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)]
+    pts = pts[finite_rows(pts) & (pts[:, 2] > 0)]
     n, d = floor_in_camera(T_base_camera, floor_z)
     along = pts @ n
     a = along / pts[:, 2]  # d(n.p)/d(offset): the ray's cosine to the floor's normal, ~1

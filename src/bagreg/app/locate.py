@@ -39,6 +39,7 @@ from bagreg.app.instances import footprint_area, full_resolution, plane_coords, 
 from bagreg.app.results import Candidate, LocatedBag, LocateResult, Rejected
 from bagreg.data.bags import SACK_SYMMETRIES, TEMPLATES, SackShape, get_template, template_cloud
 from bagreg.errors import BagregError
+from bagreg.io.types import finite_rows
 from bagreg.methods import PreparedTemplate, RegistrationMethod, get_method
 from bagreg.methods.learned import WEIGHTS_DIR
 from bagreg.preprocess import PreprocessConfig, preprocess
@@ -137,7 +138,7 @@ def _raw_sample(points: np.ndarray) -> tuple[np.ndarray, list[str]]:
         raise BagregError(f"expected an (N, 3) cloud, got shape {pts.shape}")
     stride = max(1, len(pts) // RAW_POINTS)
     sample = pts[::stride]
-    sample = sample[np.isfinite(sample).all(axis=1)]
+    sample = sample[finite_rows(sample)]
     if stride > 1 and len(sample) < len(pts[::stride]):
         bad = len(pts[::stride]) - len(sample)
         return sample, [f"about {bad * stride} non-finite points were dropped"]
@@ -390,7 +391,7 @@ def _check_sizes(points: np.ndarray, specs: list) -> None:
     if pts.ndim != 2 or pts.shape[1] != 3:
         return  # the paths refuse the shape with their own message
     pts = pts[:: max(1, len(pts) // 20000)]
-    pts = pts[np.isfinite(pts).all(axis=1)]
+    pts = pts[finite_rows(pts)]
     if len(pts) < 3:
         return
     extent = float(np.ptp(pts[:, :2], axis=0).max())

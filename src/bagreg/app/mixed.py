@@ -24,6 +24,7 @@ import numpy as np
 from bagreg.app.support import Roi, roi_mask
 from bagreg.app.templates import TemplateSpec
 from bagreg.errors import BagregError
+from bagreg.io.types import finite_rows
 
 #: two packages of different templates closer than this fraction of the smaller one's
 #: footprint diagonal are one package fitted twice
@@ -135,7 +136,7 @@ def locate_packages(
     pts = np.asarray(points, np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise BagregError(f"expected an (N, 3) cloud, got shape {pts.shape}")
-    pts = pts[np.isfinite(pts).all(axis=1)]
+    pts = pts[finite_rows(pts)]
     frame = "camera" if T_base_camera is None else "base"
     T_fc = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, np.float64)
     cand = pts[roi_mask(pts, roi, None if T_base_camera is None else T_fc)]

@@ -109,9 +109,12 @@ class Roi:
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` bool: which of ``points`` ``(N, 3)`` (the ROI's frame) lie inside."""
-        lo = np.array([self.xmin, self.ymin, self.zmin])
-        hi = np.array([self.xmax, self.ymax, self.zmax])
-        return ((points >= lo) & (points <= hi)).all(axis=1)
+        # column by column (NumPy's loops over a length-3 axis are ~10x slower)
+        out = np.ones(len(points), dtype=bool)
+        bounds = ((self.xmin, self.xmax), (self.ymin, self.ymax), (self.zmin, self.zmax))
+        for k, (lo, hi) in enumerate(bounds):
+            out &= (points[:, k] >= lo) & (points[:, k] <= hi)
+        return out
 
     def as_list(self) -> list[float | None]:
         """The bounds for the JSON (``None`` for an unbounded z)."""

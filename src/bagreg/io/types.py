@@ -39,6 +39,16 @@ class Mesh(NamedTuple):
     triangles: np.ndarray
 
 
+def finite_rows(points: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: which rows of ``points`` ``(N, 3)`` are finite in every coordinate
+    (column by column: ``np.isfinite(points).all(axis=1)`` is ~10x slower, NumPy's loops over
+    a length-3 axis being slow)."""
+    out = np.isfinite(points[:, 0])
+    for k in range(1, points.shape[1]):
+        out &= np.isfinite(points[:, k])
+    return out
+
+
 def finite_cloud(
     points: np.ndarray,
     colors: np.ndarray | None = None,
@@ -51,7 +61,7 @@ def finite_cloud(
     kept rows' flat pixel indices are recorded.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    keep = np.isfinite(points).all(axis=1)
+    keep = finite_rows(points)
     idx = np.flatnonzero(keep)
     return PointCloud(
         points=points[keep],
