@@ -441,3 +441,24 @@ def test_fit_yaw_counts_are_direct_counts(rng):
         c, s = np.cos(a), np.sin(a)
         u, v = xy[:, 0] * c + xy[:, 1] * s, xy[:, 1] * c - xy[:, 0] * s
         assert got[k] == ((np.abs(u) <= 0.2) & (np.abs(v) <= 0.15)).sum()
+
+
+def test_carton_points_are_the_footprint_tests(rng):
+    """``kernels.carton_points`` against ``Candidate.contains`` over the points given, in
+    their order (a shuffled index: the kernel keeps the order it is given)."""
+    pts = rng.uniform(0, 1, (5000, 3))
+    pts[:, 2] *= 0.3
+    fp = Footprint(0.4, 0.3, 0.2)
+    cand = Candidate(0, 0.5, 0.45, np.radians(20.0), 0.2, 1, 0.0)
+    idx = rng.permutation(len(pts))[:4000]
+    halves = np.array([[0.2 + 0.01, 0.2 - 0.03], [0.15 + 0.01, 0.15 - 0.03]])
+    pose = np.array([cand.x, cand.y, np.cos(cand.yaw), np.sin(cand.yaw)])
+    claim, near, inside = kernels.carton_points(pts, idx, pose, halves, 0.05)
+    sub = pts[idx]
+    want_claim = cand.contains(sub[:, :2], fp, 0.01)
+    want_near = want_claim & (sub[:, 2] > 0.05)
+    want_inside = want_near & cand.contains(sub[:, :2], fp, -0.03)
+    np.testing.assert_array_equal(claim, idx[want_claim])
+    np.testing.assert_array_equal(near, idx[want_near])
+    np.testing.assert_array_equal(inside, idx[want_inside])
+    assert 0 < len(inside) < len(near) < len(claim) < len(idx)

@@ -15,6 +15,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from bagreg.app import kernels
 from bagreg.app.footprints import DIP, Candidate, Footprint, view_of
 from bagreg.app.instances_search import search
 from bagreg.app.support import SupportPlane, choose_support
@@ -75,14 +76,12 @@ def footprint_of(spec: TemplateSpec) -> Footprint:
     return Footprint(spec.length, spec.width, spec.height, 360.0 / len(spec.symmetries))
 
 
-def _pose(
-    c: Candidate, fp: Footprint, pts_s: np.ndarray, inside: np.ndarray, T_cs: np.ndarray
-) -> np.ndarray:
+def _pose(c: Candidate, fp: Footprint, top: np.ndarray, T_cs: np.ndarray) -> np.ndarray:
     """``T_camera_bag`` of a candidate: its top's plane fitted to its points near the top
-    (support frame ``pts_s``), x along its yaw, the origin a carton height below the top."""
+    (of support-frame points ``top`` ``(N, 3)``, those in its footprint), x along its yaw,
+    the origin a carton height below the top."""
     n = np.array([0.0, 0.0, 1.0])
     z_at = c.z_top
-    top = pts_s[inside]
     top = top[np.abs(top[:, 2] - c.top_height(top[:, :2])) <= DIP]
     if len(top) >= 30:
         centre = top.mean(axis=0)
@@ -149,14 +148,20 @@ def find_cartons(
         reach = np.hypot(fp.length / 2 + POINT_MARGIN, fp.width / 2 + POINT_MARGIN) + 1e-6
         lo = int(np.searchsorted(keys, key(np.array(c.x - reach)), side="left"))
         hi = int(np.searchsorted(keys, key(np.array(c.x + reach)), side="right"))
-        idx = np.sort(by_x[lo:hi])  # in the points' order (a few more than those in range)
-        sub = pts_s[idx]
-        near = c.contains(sub[:, :2], fp, POINT_MARGIN)
-        claimed[idx[near]] = True
-        near &= sub[:, 2] > c.z_top - fp.height + 0.5 * DIP  # not the plane it stands on
-        inside = near & c.contains(sub[:, :2], fp, -PLANE_MARGIN)
-        T = _pose(c, fp, sub, inside, T_cs)
-        found.append(FoundCarton(c.template, T, c, points[idx[near]]))
+        # its points (in its footprint grown by ``POINT_MARGIN``: claimed), those not of
+        # the plane it stands on, and those of its top (in the footprint less
+        # ``PLANE_MARGIN``), in the points' order
+        margins = (POINT_MARGIN, -PLANE_MARGIN)  # as ``Candidate.contains``
+        halves = np.array(
+            [[fp.length / 2 + m for m in margins], [fp.width / 2 + m for m in margins]]
+        )
+        pose = np.array([c.x, c.y, np.cos(c.yaw), np.sin(c.yaw)])
+        z_min = c.z_top - fp.height + 0.5 * DIP
+        claim, near, inside = kernels.carton_points(pts_s, by_x[lo:hi], pose, halves, z_min)
+        claimed[claim] = True
+        near, inside = np.sort(near), np.sort(inside)
+        T = _pose(c, fp, pts_s[inside], T_cs)
+        found.append(FoundCarton(c.template, T, c, points[near]))
     return CartonSearch(found, support, res.considered, claimed)
 
 

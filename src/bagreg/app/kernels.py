@@ -629,3 +629,32 @@ def yaw_counts(x: np.ndarray, y: np.ndarray, c: np.ndarray, s: np.ndarray, half_
                 n += 1
         out[k] = n
     return out
+
+
+@_jit
+def carton_points(
+    pts: np.ndarray, idx: np.ndarray, pose: np.ndarray, halves: np.ndarray, z_min: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of the support-frame points ``pts[idx]`` (``(N, 3)``), those of a carton at ``pose``
+    ``(x, y, cos yaw, sin yaw)`` (``boxes.find_cartons``): in its footprint grown by
+    ``halves[:, 0]``' margin (half length, half width), those of them higher than ``z_min``,
+    and those of these in its footprint within ``halves[:, 1]``; each as indices into
+    ``pts``, in ``idx``'s order."""
+    claim = np.empty(len(idx), dtype=np.int64)
+    near = np.empty(len(idx), dtype=np.int64)
+    inside = np.empty(len(idx), dtype=np.int64)
+    a = b = k = 0
+    x, y, c, s = pose[0], pose[1], pose[2], pose[3]
+    for i in idx:
+        if not _inside_yaw(pts[i, 0], pts[i, 1], x, y, c, s, halves[0, 0], halves[1, 0]):
+            continue
+        claim[a] = i
+        a += 1
+        if not pts[i, 2] > z_min:
+            continue
+        near[b] = i
+        b += 1
+        if _inside_yaw(pts[i, 0], pts[i, 1], x, y, c, s, halves[0, 1], halves[1, 1]):
+            inside[k] = i
+            k += 1
+    return claim[:a], near[:b], inside[:k]
