@@ -462,3 +462,21 @@ def test_carton_points_are_the_footprint_tests(rng):
     np.testing.assert_array_equal(near, idx[want_near])
     np.testing.assert_array_equal(inside, idx[want_inside])
     assert 0 < len(inside) < len(near) < len(claim) < len(idx)
+
+
+@pytest.mark.parametrize("spread", [0.4, 50.0])
+def test_nearest_within_is_the_kd_tree_query(rng, spread):
+    """``kernels.nearest_within`` against SciPy's k-d tree: the same distances, ``inf`` for
+    the queries with no point within ``r``; also where the points spread so far that the grid
+    takes wider cells (``spread`` 50 m at ``r`` 1 cm)."""
+    from scipy.spatial import cKDTree
+
+    pts = rng.uniform(-spread / 2, spread / 2, (4000, 3))
+    pts[:2000] = rng.uniform(-0.2, 0.2, (2000, 3))
+    queries = pts[rng.integers(0, 2000, 3000)] + rng.normal(0, 0.015, (3000, 3))
+    for r in (0.01, 0.02):
+        got = kernels.nearest_within(pts, queries, r)
+        want = cKDTree(pts).query(queries, distance_upper_bound=r)[0]
+        assert 0.1 < np.isfinite(want).mean() < 0.99
+        np.testing.assert_array_equal(got, want)
+    assert np.isinf(kernels.nearest_within(pts[:0], queries, 0.01)).all()

@@ -224,17 +224,14 @@ class FreeSpace(Protocol):
 
 class TemplateParts(NamedTuple):
     """What ``check_carton`` reads of a box template, made once per template
-    (``template_parts``): a k-d tree of its points, its bottom face's points, and its top
-    face's less its rounded edges (all of the top where that leaves fewer than 10)."""
+    (``template_parts``): its bottom face's points, and its top face's less its rounded
+    edges (all of the top where that leaves fewer than 10)."""
 
-    tree: object  # scipy.spatial.cKDTree of spec.points
     bottom: np.ndarray
     upper: np.ndarray
 
 
 def template_parts(spec: TemplateSpec) -> TemplateParts:
-    from scipy.spatial import cKDTree
-
     z = spec.points[:, 2]
     bottom = spec.points[z <= z.min() + 1e-6]
     upper = spec.points[z >= z.max() - 1e-6]
@@ -242,7 +239,7 @@ def template_parts(spec: TemplateSpec) -> TemplateParts:
         np.abs(upper[:, 1]) <= spec.width / 2 - ROUNDED_EDGE
     )
     upper = upper[inner] if inner.sum() >= 10 else upper
-    return TemplateParts(cKDTree(spec.points), bottom, upper)
+    return TemplateParts(bottom, upper)
 
 
 def check_carton(
@@ -258,8 +255,6 @@ def check_carton(
     plane it stands on (in view), which its bottom may not reach far below (``SUNK``;
     ``noise``: the depth noise measured on it). ``parts``: ``template_parts(spec)``, made
     here when not given (once per template for a frame's cartons)."""
-    from scipy.spatial import cKDTree
-
     parts = template_parts(spec) if parts is None else parts
     if support is not None:
         bottom = parts.bottom
@@ -283,11 +278,13 @@ def check_carton(
     obs = obs @ T_bag_camera[:3, :3].T + T_bag_camera[:3, 3]
     if len(obs) < 3:
         return CartonCheck(0.0, float("inf"), 0.0, 0.0, 0.0, "confidence", "no points")
-    d, _ = parts.tree.query(obs)
-    inl = d <= limits.inlier_distance
+    # each point's distance to the template where within the inlier distance (``inf``
+    # beyond), and the template's points within twice that of an observed one
+    d = kernels.nearest_within(spec.points, obs, limits.inlier_distance)
+    inl = np.isfinite(d)
     conf = float(inl.mean())
     rmse = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("inf")
-    dcov, _ = cKDTree(obs).query(spec.points, distance_upper_bound=2 * limits.inlier_distance)
+    dcov = kernels.nearest_within(obs, spec.points, 2 * limits.inlier_distance)
     coverage = float(np.isfinite(dcov).mean())
     # free space is judged on the top face only, less its rounded edges: a carton's walls,
     # seen edge-on from above, are where depth cameras drop out (shadows, grazing angles),
