@@ -480,3 +480,11 @@ def test_nearest_within_is_the_kd_tree_query(rng, spread):
         assert 0.1 < np.isfinite(want).mean() < 0.99
         np.testing.assert_array_equal(got, want)
     assert np.isinf(kernels.nearest_within(pts[:0], queries, 0.01)).all()
+
+
+@pytest.mark.parametrize("shape", [(37, 52), (36, 51)])
+def test_pool_is_the_block_mean(rng, shape):
+    m = (rng.integers(0, 3, size=shape) / 2).astype(np.float32)
+    p = np.pad(m, ((0, -shape[0] % 2), (0, -shape[1] % 2)))
+    want = p.reshape(p.shape[0] // 2, 2, p.shape[1] // 2, 2).mean(axis=(1, 3))
+    np.testing.assert_array_equal(kernels.pool(m, 2), want)

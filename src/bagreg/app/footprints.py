@@ -408,8 +408,7 @@ def _across(fp: Footprint) -> Footprint:
 
 def _pool(m: np.ndarray, k: int) -> np.ndarray:
     """``m`` ``(R, C)`` averaged over ``k x k`` blocks (padded with zeros to whole blocks)."""
-    p = np.pad(m.astype(np.float32), ((0, -m.shape[0] % k), (0, -m.shape[1] % k)))
-    return p.reshape(p.shape[0] // k, k, p.shape[1] // k, k).mean(axis=(1, 3))
+    return kernels.pool(np.ascontiguousarray(m, dtype=np.float32), k)
 
 
 class _Coarse(NamedTuple):

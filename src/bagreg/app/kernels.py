@@ -38,22 +38,26 @@ def turned_integrals(
     hold multiples of 1/8 (2 x 2 means of 0, 1/2 and 1), whose float32 sums are exact to
     2**21, so any order of summation gives the same integral."""
     K, R, C = maps.shape
-    out = np.zeros((K, rows + 2 * pad + 1, cols + 2 * pad + 1), dtype=np.float32)
+    H, W = rows + 2 * pad + 1, cols + 2 * pad + 1
+    out = np.zeros((K, H, W), dtype=np.float32)
+    run = np.zeros(K, dtype=np.float32)  # each map's running sum along the grid's row
     for r in range(rows):
+        run[:] = 0.0
+        o = pad + 1 + r
         for q in range(cols):
             i = np.int64(np.rint(c * r + s * q + off_i))
             j = np.int64(np.rint(-s * r + c * q + off_j))
             if 0 <= i < R and 0 <= j < C:
                 for k in range(K):
-                    out[k, pad + 1 + r, pad + 1 + q] = maps[k, i, j]
-    for k in range(K):
-        a = out[k]
-        for i in range(1, a.shape[0]):
-            for j in range(a.shape[1]):
-                a[i, j] += a[i - 1, j]
-        for i in range(a.shape[0]):
-            for j in range(1, a.shape[1]):
-                a[i, j] += a[i, j - 1]
+                    run[k] += maps[k, i, j]
+            for k in range(K):
+                out[k, o, pad + 1 + q] = out[k, o - 1, pad + 1 + q] + run[k]
+        for k in range(K):  # the padding beyond the grid's columns adds nothing
+            for q in range(pad + 1 + cols, W):
+                out[k, o, q] = out[k, o, pad + cols]
+    for k in range(K):  # nor the padding below its rows
+        for o in range(pad + 1 + rows, H):
+            out[k, o, :] = out[k, pad + rows, :]
     return out
 
 
@@ -725,4 +729,21 @@ def nearest_within(pts: np.ndarray, queries: np.ndarray, r: float) -> np.ndarray
                         best = d2
         if np.sqrt(best) <= r:
             out[q] = np.sqrt(best)
+    return out
+
+
+@_jit
+def pool(m: np.ndarray, k: int) -> np.ndarray:
+    """``m`` ``(R, C)`` float32 averaged over ``k x k`` blocks (padded with zeros to whole
+    blocks): the sum of each block, then divided by ``k * k`` (on the coarse maps' multiples
+    of 1/2, exact in any order)."""
+    R, C = m.shape
+    out = np.zeros(((R + k - 1) // k, (C + k - 1) // k), dtype=np.float32)
+    for i in range(R):
+        for j in range(C):
+            out[i // k, j // k] += m[i, j]
+    n = np.float32(k * k)
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[i, j] /= n
     return out
