@@ -488,3 +488,35 @@ def test_pool_is_the_block_mean(rng, shape):
     p = np.pad(m, ((0, -shape[0] % 2), (0, -shape[1] % 2)))
     want = p.reshape(p.shape[0] // 2, 2, p.shape[1] // 2, 2).mean(axis=(1, 3))
     np.testing.assert_array_equal(kernels.pool(m, 2), want)
+
+
+def _overlapping_ref(cand, fp, x, y, yaw, half, shrink):
+    ha = np.array([fp.length / 2, fp.width / 2]) - shrink
+    hb = np.maximum(half - shrink, 0.0)
+    ca, sa = np.cos(cand.yaw), np.sin(cand.yaw)
+    cb, sb = np.cos(yaw), np.sin(yaw)
+    ua, va, ub, vb = (ca, sa), (-sa, ca), (cb, sb), (-sb, cb)
+    d = (x - cand.x, y - cand.y)
+    sep = np.zeros(len(x), dtype=bool)
+    for axis in (ua, va, ub, vb):
+
+        def proj(v, axis=axis):
+            return np.abs(v[0] * axis[0] + v[1] * axis[1])
+
+        reach = ha[0] * proj(ua) + ha[1] * proj(va) + hb[:, 0] * proj(ub) + hb[:, 1] * proj(vb)
+        sep |= proj(d) > reach
+    return ~sep
+
+
+def test_overlapping_is_the_separating_axis_test(rng):
+    from bagreg.app.instances_search import overlapping
+
+    fp = Footprint(0.4, 0.3, 0.2)
+    cand = Candidate(0, 0.1, -0.2, np.radians(17.0), 0.2, 1, 0.0)
+    x, y = rng.uniform(-0.5, 0.7, 2000), rng.uniform(-0.8, 0.4, 2000)
+    yaw = rng.uniform(-np.pi, np.pi, 2000)
+    half = rng.uniform(0.05, 0.3, (2000, 2))
+    got = overlapping(cand, fp, x, y, yaw, half, 0.025)
+    want = _overlapping_ref(cand, fp, x, y, yaw, half, 0.025)
+    np.testing.assert_array_equal(got, want)
+    assert 0.2 < got.mean() < 0.8

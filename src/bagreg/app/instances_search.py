@@ -167,22 +167,12 @@ def overlapping(
     """``(K,)`` bool: which of K rectangles (centres ``x, y``, ``yaw``, half sides ``half``
     ``(K, 2)``) overlap ``cand``'s footprint, both shrunk by ``shrink`` (so touching cartons
     do not count): the separating axis test."""
-    ha = np.array([fp.length / 2, fp.width / 2]) - shrink
-    hb = np.maximum(half - shrink, 0.0)
-    # vectors as (x, y) component pairs: NumPy's loops over a length-2 axis are slow
-    ca, sa = np.cos(cand.yaw), np.sin(cand.yaw)
-    cb, sb = np.cos(yaw), np.sin(yaw)
-    ua, va, ub, vb = (ca, sa), (-sa, ca), (cb, sb), (-sb, cb)
-    d = (x - cand.x, y - cand.y)
-    sep = np.zeros(len(x), dtype=bool)
-    for axis in (ua, va, ub, vb):
-
-        def proj(v: tuple, axis: tuple = axis) -> np.ndarray:
-            return np.abs(v[0] * axis[0] + v[1] * axis[1])
-
-        reach = ha[0] * proj(ua) + ha[1] * proj(va) + hb[:, 0] * proj(ub) + hb[:, 1] * proj(vb)
-        sep |= proj(d) > reach
-    return ~sep
+    hb = np.ascontiguousarray(np.maximum(half - shrink, 0.0), dtype=np.float64)
+    yaw = np.asarray(yaw, dtype=np.float64)
+    a = [cand.x, cand.y, np.cos(cand.yaw), np.sin(cand.yaw)]
+    a += [fp.length / 2 - shrink, fp.width / 2 - shrink]
+    x, y = (np.asarray(v, dtype=np.float64) for v in (x, y))
+    return kernels.overlapping(np.array(a), x, y, np.cos(yaw), np.sin(yaw), hb)
 
 
 def score_own(

@@ -747,3 +747,31 @@ def pool(m: np.ndarray, k: int) -> np.ndarray:
         for j in range(out.shape[1]):
             out[i, j] /= n
     return out
+
+
+@_jit
+def overlapping(
+    a: np.ndarray, x: np.ndarray, y: np.ndarray, cb: np.ndarray, sb: np.ndarray, hb: np.ndarray
+) -> np.ndarray:
+    """``(K,)`` bool: which of K rectangles (centres ``x, y``, their yaws' cosines ``cb`` and
+    sines ``sb``, half sides ``hb`` ``(K, 2)``) overlap the rectangle ``a`` ``(x, y, cos yaw,
+    sin yaw, half length, half width)``: the separating axis test
+    (``instances_search.overlapping``)."""
+    cx, cy, ca, sa, ha0, ha1 = a[0], a[1], a[2], a[3], a[4], a[5]
+    out = np.empty(len(x), dtype=np.bool_)
+    axes = np.empty((4, 2))
+    axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1] = ca, sa, -sa, ca
+    for i in range(len(x)):
+        axes[2, 0], axes[2, 1], axes[3, 0], axes[3, 1] = cb[i], sb[i], -sb[i], cb[i]
+        dx, dy = x[i] - cx, y[i] - cy
+        sep = False
+        for k in range(4):
+            e0, e1 = axes[k, 0], axes[k, 1]
+            reach = ha0 * abs(ca * e0 + sa * e1) + ha1 * abs(-sa * e0 + ca * e1)
+            reach = reach + hb[i, 0] * abs(cb[i] * e0 + sb[i] * e1)
+            reach = reach + hb[i, 1] * abs(-sb[i] * e0 + cb[i] * e1)
+            if abs(dx * e0 + dy * e1) > reach:
+                sep = True
+                break
+        out[i] = not sep
+    return out
