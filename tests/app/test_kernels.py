@@ -520,3 +520,84 @@ def test_overlapping_is_the_separating_axis_test(rng):
     want = _overlapping_ref(cand, fp, x, y, yaw, half, 0.025)
     np.testing.assert_array_equal(got, want)
     assert 0.2 < got.mean() < 0.8
+
+
+def _outline_fit_ref(q, cand, fp, cell):
+    """``_fit_outline``'s rounds as NumPy ran them: ``(x, y, yaw, end inset, side inset)``,
+    or ``None`` where fewer than three sides hold enough points."""
+    from bagreg.app.instances_search import (
+        OUTLINE_APART,
+        OUTLINE_CORNER,
+        OUTLINE_MIN_POINTS,
+        OUTLINE_OUTLIER,
+        OUTLINE_ROUNDS,
+    )
+
+    p = np.array([cand.x, cand.y, cand.yaw, 0.0, 0.0])
+    keep = np.ones(len(q), dtype=bool)
+    for it in range(OUTLINE_ROUNDS):
+        c, s = np.cos(p[2]), np.sin(p[2])
+        d = q - p[:2]
+        u, v = d @ [c, s], d @ [-s, c]
+        a, b = fp.length / 2 - p[3], fp.width / 2 - p[4]
+        ru, rv = np.abs(u) - a, np.abs(v) - b
+        on_u = np.abs(ru) < np.abs(rv)
+        corner = (np.abs(u) > a - OUTLINE_CORNER) & (np.abs(v) > b - OUTLINE_CORNER)
+        r = np.where(on_u, ru, rv)
+        if it >= 2:
+            keep = np.abs(r) <= OUTLINE_OUTLIER
+        use = keep & ~corner
+        ends = [(use & on_u & (u > 0)).sum(), (use & on_u & (u < 0)).sum()]
+        sides = [(use & ~on_u & (v > 0)).sum(), (use & ~on_u & (v < 0)).sum()]
+        if sum(k >= OUTLINE_MIN_POINTS for k in ends + sides) < 3:
+            return None
+        span = np.array([fp.width, fp.width, fp.length, fp.length]) / cell
+        apart = bool((np.array(ends + sides) >= OUTLINE_APART * span).all())
+        su, sv = np.sign(u), np.sign(v)
+        one, zero = np.ones_like(u), np.zeros_like(u)
+        J = np.where(
+            on_u[:, None],
+            np.stack([-su * c, -su * s, su * v, one, zero], axis=1),
+            np.stack([sv * s, -sv * c, -sv * u, zero, one], axis=1),
+        )[use]
+        if apart:
+            step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
+        else:
+            J = np.column_stack([J[:, :3], J[:, 3] + J[:, 4]])
+            p[3] = p[4] = 0.5 * (p[3] + p[4])
+            step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
+            step = np.append(step, step[3])
+        p = p + step
+        if it >= 2 and np.abs(step[:3]).max() < 1e-4:
+            break
+    return p
+
+
+def test_outline_fit_is_the_numpy_fit(rng):
+    """The compiled rounds solve their normal equations where NumPy took ``lstsq``: equal to
+    1e-9 m and radians."""
+    from bagreg.app.instances_search import (
+        OUTLINE_APART,
+        OUTLINE_CORNER,
+        OUTLINE_MIN_POINTS,
+        OUTLINE_OUTLIER,
+        OUTLINE_ROUNDS,
+    )
+
+    hm, fp, poses, view = _pallet(rng)
+    dips = np.zeros(hm.height.shape, dtype=bool)
+    fitted = 0
+    for cand in _candidates(rng, poses):
+        for v in (None, view):
+            q = outline_points(cand, fp, hm, dips, 0.015, v)
+            want = _outline_fit_ref(q, cand, fp, hm.cell)
+            consts = [fp.length / 2, fp.width / 2, OUTLINE_CORNER, OUTLINE_OUTLIER]
+            consts += [OUTLINE_MIN_POINTS, OUTLINE_APART * (fp.width / hm.cell)]
+            consts += [OUTLINE_APART * (fp.length / hm.cell)]
+            start = np.array([cand.x, cand.y, cand.yaw])
+            ok, got, _ = kernels.outline_fit(q, start, np.array(consts), OUTLINE_ROUNDS)
+            assert ok == (want is not None)
+            if ok:
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+                fitted += 1
+    assert fitted > 10

@@ -577,47 +577,14 @@ def _fit_outline(
     unfit = None if cut else cand
     if len(q) < 3 * OUTLINE_MIN_POINTS:
         return unfit
-    p = np.array([cand.x, cand.y, cand.yaw, 0.0, 0.0])
-    keep = np.ones(len(q), dtype=bool)
-    apart = False
-    for it in range(OUTLINE_ROUNDS):
-        c, s = np.cos(p[2]), np.sin(p[2])
-        d = q - p[:2]
-        u, v = d @ [c, s], d @ [-s, c]
-        a, b = fp.length / 2 - p[3], fp.width / 2 - p[4]
-        ru, rv = np.abs(u) - a, np.abs(v) - b
-        on_u = np.abs(ru) < np.abs(rv)  # on an end (a side across the length)
-        corner = (np.abs(u) > a - OUTLINE_CORNER) & (np.abs(v) > b - OUTLINE_CORNER)
-        r = np.where(on_u, ru, rv)
-        if it >= 2:
-            keep = np.abs(r) <= OUTLINE_OUTLIER
-        use = keep & ~corner
-        ends = [(use & on_u & (u > 0)).sum(), (use & on_u & (u < 0)).sum()]
-        sides = [(use & ~on_u & (v > 0)).sum(), (use & ~on_u & (v < 0)).sum()]
-        enough = [k >= OUTLINE_MIN_POINTS for k in ends + sides]
-        if sum(enough) < 3:
-            return unfit
-        # both ends and both sides seen along a good part of them: their insets are measured
-        # apart (a side seen over a few cells, beside a dropout, says little of its inset)
-        span = np.array([fp.width, fp.width, fp.length, fp.length]) / hm.cell
-        apart = bool((np.array(ends + sides) >= OUTLINE_APART * span).all())
-        su, sv = np.sign(u), np.sign(v)
-        one, zero = np.ones_like(u), np.zeros_like(u)
-        J = np.where(  # d r / d (x, y, yaw, end inset, side inset)
-            on_u[:, None],
-            np.stack([-su * c, -su * s, su * v, one, zero], axis=1),
-            np.stack([sv * s, -sv * c, -sv * u, zero, one], axis=1),
-        )[use]
-        if apart:
-            step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
-        else:  # one inset for all
-            J = np.column_stack([J[:, :3], J[:, 3] + J[:, 4]])
-            p[3] = p[4] = 0.5 * (p[3] + p[4])
-            step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
-            step = np.append(step, step[3])
-        p = p + step
-        if it >= 2 and np.abs(step[:3]).max() < 1e-4:
-            break
+    consts = [fp.length / 2, fp.width / 2, OUTLINE_CORNER, OUTLINE_OUTLIER, OUTLINE_MIN_POINTS]
+    consts += [OUTLINE_APART * (fp.width / hm.cell), OUTLINE_APART * (fp.length / hm.cell)]
+    start = np.array([cand.x, cand.y, cand.yaw])
+    ok, p, apart = kernels.outline_fit(
+        np.ascontiguousarray(q, dtype=np.float64), start, np.array(consts), OUTLINE_ROUNDS
+    )
+    if not ok:  # fewer than three sides with enough points
+        return unfit
     moved = np.hypot(p[0] - cand.x, p[1] - cand.y)
     # a cut carton's outline, a part of it, may only correct what the refinement would
     turn = REFINE_YAW if cut else OUTLINE_MAX_TURN

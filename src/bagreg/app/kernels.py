@@ -775,3 +775,113 @@ def overlapping(
                 break
         out[i] = not sep
     return out
+
+
+@_jit
+def _solve(a: np.ndarray, b: np.ndarray) -> tuple[bool, np.ndarray]:
+    """``a x = b`` for a square ``a`` by Gaussian elimination with partial pivoting (as
+    LAPACK's ``gesv``); ``False`` where a pivot is exactly 0 (singular)."""
+    n = len(b)
+    m = np.empty((n, n + 1))
+    m[:, :n], m[:, n] = a, b
+    for k in range(n):
+        p = k + np.argmax(np.abs(m[k:, k]))
+        if m[p, k] == 0.0:
+            return False, np.zeros(n)
+        if p != k:
+            for j in range(n + 1):
+                m[k, j], m[p, j] = m[p, j], m[k, j]
+        for i in range(k + 1, n):
+            f = m[i, k] / m[k, k]
+            for j in range(k, n + 1):
+                m[i, j] -= f * m[k, j]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        t = m[i, n]
+        for j in range(i + 1, n):
+            t -= m[i, j] * x[j]
+        x[i] = t / m[i, i]
+    return True, x
+
+
+@_jit
+def _least_squares(J: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The ``x`` minimising ``|J x - r|``: the normal equations (a rank-deficient ``J``: the
+    solution of least norm)."""
+    ok, x = _solve(J.T @ J, J.T @ r)
+    return x if ok else np.linalg.lstsq(J, r)[0]
+
+
+@_jit
+def outline_fit(
+    q: np.ndarray, start: np.ndarray, consts: np.ndarray, rounds: int
+) -> tuple[bool, np.ndarray, bool]:
+    """``instances_search._fit_outline``'s Gauss-Newton rounds: ``(x, y, yaw, end inset, side
+    inset)`` fitted to the outline points ``q`` ``(K, 2)`` from ``start`` ``(x, y, yaw)``,
+    and whether the two insets were measured apart; ``False`` first where fewer than three
+    sides hold enough points (no fit).
+
+    ``consts``: the footprint's half length and width, ``OUTLINE_CORNER``,
+    ``OUTLINE_OUTLIER``, ``OUTLINE_MIN_POINTS``, ``OUTLINE_APART`` times the footprint's
+    width and length in cells."""
+    hl, hw, corner_d, outlier = consts[0], consts[1], consts[2], consts[3]
+    min_points, apart_w, apart_l = consts[4], consts[5], consts[6]
+    n = len(q)
+    p = np.zeros(5)
+    p[:3] = start
+    keep = np.ones(n, dtype=np.bool_)
+    apart = False
+    u, v, r = np.empty(n), np.empty(n), np.empty(n)
+    on_u, use = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.bool_)
+    for it in range(rounds):
+        c, s = np.cos(p[2]), np.sin(p[2])
+        a, b = hl - p[3], hw - p[4]
+        counts = np.zeros(4, dtype=np.int64)  # the ends (u > 0, u < 0), the sides (v ...)
+        for i in range(n):
+            dx, dy = q[i, 0] - p[0], q[i, 1] - p[1]
+            u[i], v[i] = dx * c + dy * s, dx * -s + dy * c
+            ru, rv = abs(u[i]) - a, abs(v[i]) - b
+            on_u[i] = abs(ru) < abs(rv)  # on an end (a side across the length)
+            r[i] = ru if on_u[i] else rv
+            if it >= 2:
+                keep[i] = abs(r[i]) <= outlier
+            corner = abs(u[i]) > a - corner_d and abs(v[i]) > b - corner_d
+            use[i] = keep[i] and not corner
+            if use[i]:
+                if on_u[i]:
+                    counts[0 if u[i] > 0 else 1] += u[i] != 0
+                else:
+                    counts[2 if v[i] > 0 else 3] += v[i] != 0
+        if (counts >= min_points).sum() < 3:
+            return False, p, apart
+        # both ends and both sides seen along a good part of them: their insets are
+        # measured apart
+        apart = counts[0] >= apart_w and counts[1] >= apart_w
+        apart = apart and counts[2] >= apart_l and counts[3] >= apart_l
+        m = use.sum()
+        k = 5 if apart else 4
+        J = np.zeros((m, k))
+        rhs = np.empty(m)
+        j = 0
+        for i in range(n):
+            if not use[i]:
+                continue
+            su, sv = np.sign(u[i]), np.sign(v[i])
+            if on_u[i]:
+                J[j, 0], J[j, 1], J[j, 2], J[j, 3] = -su * c, -su * s, su * v[i], 1.0
+            else:
+                J[j, 0], J[j, 1], J[j, 2] = sv * s, -sv * c, -sv * u[i]
+                J[j, 4 if apart else 3] = 1.0
+            rhs[j] = -r[i]
+            j += 1
+        step = np.zeros(5)
+        if apart:
+            step[:] = _least_squares(J, rhs)
+        else:  # one inset for all
+            p[3] = p[4] = 0.5 * (p[3] + p[4])
+            step[:4] = _least_squares(J, rhs)
+            step[4] = step[3]
+        p += step
+        if it >= 2 and np.abs(step[:3]).max() < 1e-4:
+            break
+    return True, p, apart
