@@ -141,3 +141,19 @@ def test_strips_lie_just_outside_each_side():
         u0[0, 0] = 0.0
     u, v = _view_samples(0.4, 0.3)
     assert len(u) == 81 and u.min() == -0.2 and v.max() == 0.15
+
+
+def test_free_fills_under_a_floor_are_under_it(rng):
+    """With a floor, the poses that reach it keep their fractions, the others fall under it."""
+    hm = HeightMap(np.zeros((150, 180)), np.array([0.0, 0.0]), CELL)
+    free = _blobs(rng, (150, 180))
+    fp = Footprint(0.3, 0.2, 0.2)
+    x, y = rng.uniform(0, 0.9, 300), rng.uniform(0, 0.75, 300)
+    yaw = rng.uniform(0, np.pi, 300)
+    full = _free_fills(x, y, yaw, fp, hm, free)
+    floor = np.quantile(full, 0.7)
+    cut = _free_fills(x, y, yaw, fp, hm, free, floor)
+    high = full >= floor
+    assert 10 < high.sum() < 290 and (cut != full).any()
+    np.testing.assert_array_equal(cut[high], full[high])
+    assert (cut[~high] < floor).all()

@@ -695,15 +695,22 @@ def cut_by_view(cand: Candidate, fp: Footprint, view: View | None) -> bool:
 
 
 def _free_fills(
-    x: np.ndarray, y: np.ndarray, yaw: np.ndarray, fp: Footprint, hm: HeightMap, free: np.ndarray
+    x: np.ndarray,
+    y: np.ndarray,
+    yaw: np.ndarray,
+    fp: Footprint,
+    hm: HeightMap,
+    free: np.ndarray,
+    floor: float = 0.0,
 ) -> np.ndarray:
     """``(K,)`` the fraction of the core (the footprint less ``CORE_MARGIN``) of each of K
     poses of footprint ``fp`` (centres ``x, y``, ``yaw``: ``(K,)``) on ``free`` cells (cells
-    off the map count as not free), all at once: a found carton's neighbours' starts."""
+    off the map count as not free), all at once: a found carton's neighbours' starts. A pose
+    that cannot reach ``floor`` gets a value under it (its count stops there)."""
     u, v = (a.ravel() for a in _core_uv(fp, hm.cell))
     x, y, yaw = (np.asarray(a, dtype=np.float64) for a in (x, y, yaw))
     grid = np.array([*hm.origin, hm.cell])
-    return kernels.free_fills(x, y, np.cos(yaw), np.sin(yaw), u, v, grid, free)
+    return kernels.free_fills(x, y, np.cos(yaw), np.sin(yaw), u, v, grid, free, floor)
 
 
 def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, np.ndarray]]:
@@ -1104,7 +1111,7 @@ def search(
                         xy = xy + o * axes[1 - a]
                         starts.append((float(xy[0]), float(xy[1]), f.yaw + turn * np.pi / 2))
             x, y, yaw = np.array(starts).T
-            fill = _free_fills(x, y, yaw, fp, hm, m & ~blocked)
+            fill = _free_fills(x, y, yaw, fp, hm, m & ~blocked, NEIGHBOUR_FILL)
             for j in np.flatnonzero(fill >= NEIGHBOUR_FILL):
                 out.append((fill[j], x[j], y[j], yaw[j], t, k))
         return np.array(out).reshape(-1, 6)

@@ -287,21 +287,26 @@ def free_fills(
     v: np.ndarray,
     grid: np.ndarray,
     free: np.ndarray,
+    floor: float,
 ) -> np.ndarray:
     """``(K,)`` ``instances_search._free_fills``: the fraction of the core points ``(u, v)``
-    of each of K poses (centres ``x, y``, yaw's ``c``osine and ``s``ine) on ``free`` cells."""
+    of each of K poses (centres ``x, y``, yaw's ``c``osine and ``s``ine) on ``free`` cells;
+    for a pose that cannot reach ``floor``, a value under it (its count stops there)."""
     R, C = free.shape
     ox, oy, cell = grid[0], grid[1], grid[2]
     out = np.empty(len(x))
+    m = len(u)
     for k in range(len(x)):
         n = 0
-        for i in range(len(u)):
+        for i in range(m):
             px = u[i] * c[k] - v[i] * s[k] + x[k]
             py = u[i] * s[k] + v[i] * c[k] + y[k]
             r, col = _cell(px, py, ox, oy, cell)
             if 0 <= r < R and 0 <= col < C and free[r, col]:
                 n += 1
-        out[k] = n / len(u)
+            elif (n + m - 1 - i) / m < floor:  # even all the rest free would not do
+                break
+        out[k] = n / m
     return out
 
 
