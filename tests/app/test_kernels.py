@@ -416,11 +416,16 @@ def test_refine_is_the_numpy_refinement(rng, cut):
     grad = gradients(hm)
     top = np.abs(hm.height - 0.2) <= 0.02
     cells = _cell_centres(hm, top)
+    claimed = np.zeros(hm.height.shape, dtype=bool)
+    claimed[:, :25] = True  # a carton found beside, say
     moved = 0.0
     for cand in _candidates(rng, poses):
-        near = cells.within(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 0.05)
-        want = _refine_ref(cand, fp, hm, grad, cells.xy[near], cells.z[near], cut)
-        got = refine(cand, fp, hm, grad, cells, cut=cut)
+        reach = np.hypot(fp.length, fp.width) / 2 + 0.05
+        near = np.hypot(cells.x - cand.x, cells.y - cand.y) <= reach
+        near &= ~claimed.ravel()[cells.flat]
+        xy = np.column_stack([cells.x, cells.y])
+        want = _refine_ref(cand, fp, hm, grad, xy[near], cells.z[near], cut)
+        got = refine(cand, fp, hm, grad, cells, cut=cut, claimed=claimed)
         np.testing.assert_allclose(
             [got.x, got.y, got.yaw, got.z_top, *got.slope],
             [want.x, want.y, want.yaw, want.z_top, *want.slope],

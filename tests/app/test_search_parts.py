@@ -44,15 +44,20 @@ def test_region_cells_are_its_cells_in_row_major_order(rng):
         assert reg.sizes[label] == len(direct)
 
 
-def test_top_cells_within_reach_are_those_of_a_full_scan(rng):
+def test_top_cells_rows_hold_every_cell_within_reach(rng):
     hm = HeightMap(np.zeros((120, 150)), np.array([-0.31, 0.27]), CELL)
-    cells = _cell_centres(hm, _blobs(rng))
+    mask = _blobs(rng)
+    cells = _cell_centres(hm, mask)
+    i, j = np.nonzero(mask)
+    np.testing.assert_array_equal(cells.x, hm.origin[0] + (j + 0.5) * CELL)
+    np.testing.assert_array_equal(cells.y, hm.origin[1] + (i + 0.5) * CELL)
     for x, y, reach in [(0.0, 0.5, 0.1), (-0.31, 0.27, 0.05), (0.3, 0.9, 0.2), (5.0, 5.0, 0.1)]:
-        direct = np.flatnonzero(np.hypot(cells.xy[:, 0] - x, cells.xy[:, 1] - y) <= reach)
-        np.testing.assert_array_equal(cells.within(hm, x, y, reach), direct)
-    # a reach of exactly the distance to a cell's centre holds it
-    x, y = cells.xy[17]
-    assert 17 in cells.within(hm, x + 0.03, y, 0.03)
+        lo, hi = cells.rows(hm, y, reach)
+        near = np.flatnonzero(np.hypot(cells.x - x, cells.y - y) <= reach)
+        assert ((near >= lo) & (near < hi)).all()
+        assert hi - lo <= len(cells.x)
+    lo, hi = cells.rows(hm, 0.5, 0.05)
+    assert 0 < hi - lo < len(cells.x) / 2  # a few rows only
 
 
 def test_window_centres_are_its_cells_centres():

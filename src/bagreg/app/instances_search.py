@@ -247,22 +247,22 @@ def _core_uv(fp: Footprint, step: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 class TopCells(NamedTuple):
-    """The top cells of one template's layer, row-major: their centres ``xy`` ``(K, 2)``,
-    heights ``z`` and flat indices ``flat`` on the map (increasing)."""
+    """The top cells of one template's layer, row-major: their centres ``x``, ``y``, heights
+    ``z`` and flat indices ``flat`` on the map (increasing)."""
 
-    xy: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
     z: np.ndarray
     flat: np.ndarray
 
-    def within(self, hm: HeightMap, x: float, y: float, reach: float) -> np.ndarray:
-        """The indices (ascending) of the cells whose centres lie within ``reach`` of
-        ``(x, y)``, looked for only in the rows that can hold them."""
+    def rows(self, hm: HeightMap, y: float, reach: float) -> tuple[int, int]:
+        """``lo, hi``: the cells ``[lo, hi)``, in the rows that can hold those within
+        ``reach`` of a point at ``y``."""
         r0, r1 = np.floor((np.array([y - reach, y + reach]) - hm.origin[1]) / hm.cell)
         cols = hm.height.shape[1]
         lo = int(np.searchsorted(self.flat, (r0 - 1) * cols, side="left"))
         hi = int(np.searchsorted(self.flat, (r1 + 2) * cols, side="left"))
-        xy = self.xy[lo:hi]
-        return lo + np.flatnonzero(np.hypot(xy[:, 0] - x, xy[:, 1] - y) <= reach)
+        return lo, hi
 
 
 class SearchResult(NamedTuple):
@@ -296,26 +296,19 @@ def window(hm: HeightMap, x: float, y: float, half: float) -> Window:
     """The cells of ``hm`` within the square ``half`` metres either side of ``(x, y)`` (fewer
     at the map's edges; none where the square misses it)."""
     r0, r1, c0, c1 = _bounds(hm, x, y, half)
-    # the centres by broadcasting a row of x and a column of y (as ``_centres``, whose grid
-    # of indices costs ~3x more)
+    # the centres by broadcasting a row of x and a column of y (a grid of indices costs ~3x
+    # more)
     xy = np.empty((r1 - r0, c1 - c0, 2))
     xy[:, :, 0] = hm.origin[0] + (np.arange(c0, c1) + 0.5) * hm.cell
     xy[:, :, 1] = (hm.origin[1] + (np.arange(r0, r1) + 0.5) * hm.cell)[:, None]
     return Window((slice(r0, r1), slice(c0, c1)), xy.reshape(-1, 2), (r1 - r0, c1 - c0))
 
 
-def _centres(hm: HeightMap, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """``(K, 2)`` support-frame centres of ``hm``'s cells at rows ``i``, columns ``j``
-    (filled by column, as ``HeightMap.cell_of`` reads them)."""
-    xy = np.empty((len(i), 2))
-    xy[:, 0] = hm.origin[0] + (j + 0.5) * hm.cell
-    xy[:, 1] = hm.origin[1] + (i + 0.5) * hm.cell
-    return xy
-
-
 def _cell_centres(hm: HeightMap, mask: np.ndarray) -> TopCells:
     i, j = np.nonzero(mask)
-    return TopCells(_centres(hm, i, j), hm.height[i, j], i * mask.shape[1] + j)
+    x = hm.origin[0] + (j + 0.5) * hm.cell
+    y = hm.origin[1] + (i + 0.5) * hm.cell
+    return TopCells(x, y, hm.height[i, j], i * mask.shape[1] + j)
 
 
 class Gradients(NamedTuple):
@@ -378,19 +371,20 @@ def refine(
     if regions is not None and not cut:
         start = _region_start(cand, fp, hm, regions)
         fixed_yaw, cand = start is not cand, start
-    near = cells.within(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 0.05)
-    if claimed is not None:
-        near = near[~claimed.ravel()[cells.flat[near]]]
     from bagreg.app.support import MAX_TILT_DEG
 
-    xy = cells.xy[near]
+    reach = np.hypot(fp.length, fp.width) / 2 + 0.05  # the top cells looked at
     consts = [fp.length / 2, fp.width / 2, OWN_MARGIN, DIP, np.tan(np.radians(MAX_TILT_DEG))]
-    consts += [EDGE_BAND, np.radians(REFINE_YAW)]
+    consts += [EDGE_BAND, np.radians(REFINE_YAW), reach]
     pose = kernels.refine(
         np.array([cand.x, cand.y, cand.yaw, cand.z_top, *cand.slope]),
-        np.ascontiguousarray(xy[:, 0]),
-        np.ascontiguousarray(xy[:, 1]),
-        cells.z[near],
+        cells.x,
+        cells.y,
+        cells.z,
+        cells.flat,
+        np.array(cells.rows(hm, cand.y, reach)),
+        claimed.ravel() if claimed is not None else np.zeros(1, dtype=bool),
+        claimed is not None,
         grad.gx,
         grad.gy,
         np.array([*hm.origin, hm.cell]),

@@ -570,9 +570,13 @@ def _edge_yaw(pose, gx, gy, grid, half_l, half_w, band) -> float:
 @_jit
 def refine(
     pose: np.ndarray,
-    x: np.ndarray,
-    y: np.ndarray,
-    z: np.ndarray,
+    x_all: np.ndarray,
+    y_all: np.ndarray,
+    z_all: np.ndarray,
+    flat: np.ndarray,
+    bounds: np.ndarray,
+    claimed: np.ndarray,
+    use_claimed: bool,
     gx: np.ndarray,
     gy: np.ndarray,
     grid: np.ndarray,
@@ -581,16 +585,27 @@ def refine(
     cut: bool,
     fixed_yaw: bool,
 ) -> np.ndarray:
-    """``instances_search.refine``'s rounds on the top cells ``x, y, z`` near the candidate at
-    ``pose`` ``(x, y, yaw, z_top, slope x, slope y)``: the refined pose.
+    """``instances_search.refine``'s rounds on the top cells near the candidate at ``pose``
+    ``(x, y, yaw, z_top, slope x, slope y)``: the refined pose. The top cells (``TopCells``:
+    centres ``x_all, y_all``, heights ``z_all``, flat indices ``flat`` on the map) looked at
+    are those of ``[bounds[0], bounds[1])`` within ``consts[7]`` of its centre, less the
+    ``claimed`` ones (a flat mask of the map; ``use_claimed`` false: none).
 
     ``consts``: the footprint's half length and width, ``OWN_MARGIN``, ``DIP``, the largest
-    slope (``support.MAX_TILT_DEG``), ``EDGE_BAND``, ``REFINE_YAW`` (radians)."""
+    slope (``support.MAX_TILT_DEG``), ``EDGE_BAND``, ``REFINE_YAW`` (radians), the reach."""
+    reach = consts[7]
+    pick = np.empty(bounds[1] - bounds[0], dtype=np.int64)
+    n = 0
+    for i in range(bounds[0], bounds[1]):
+        if np.hypot(x_all[i] - pose[0], y_all[i] - pose[1]) <= reach:
+            if not (use_claimed and claimed[flat[i]]):
+                pick[n] = i
+                n += 1
+    x, y, z = x_all[pick[:n]], y_all[pick[:n]], z_all[pick[:n]]
     half_l, half_w, margin, dip = consts[0], consts[1], consts[2], consts[3]
     max_slope, band, lim = consts[4], consts[5], consts[6]
     pose = pose.copy()
     yaw0 = pose[2]
-    n = len(z)
     inside = np.zeros(n, dtype=np.bool_)
     c, s = np.cos(pose[2]), np.sin(pose[2])
     for i in range(n):
