@@ -606,3 +606,32 @@ def test_outline_fit_is_the_numpy_fit(rng):
                 np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
                 fitted += 1
     assert fitted > 10
+
+
+def _plane_mixture_ref(r, sigma, half, min_share):
+    mean, share = 0.0, 0.5
+    for _ in range(50):
+        g = share * np.exp(-0.5 * ((r - mean) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
+        w = g / (g + (1.0 - share) / (2 * half))
+        share = float(w.mean())
+        if share < min_share:
+            return None
+        mean = float(w @ r / w.sum())
+        sigma = max(float(np.sqrt(w @ (r - mean) ** 2 / w.sum())), 0.00025)
+    return sigma, mean
+
+
+@pytest.mark.parametrize("plane_share", [0.8, 0.3, 0.02])
+def test_plane_mixture_is_the_numpy_em(rng, plane_share):
+    """A plane's points (sigma 1.5 mm, 0.4 mm off) among uniform ones within 3 cm: the
+    compiled rounds sum in another order than NumPy, equal to 1e-12 m."""
+    n = 5000
+    k = int(plane_share * n)
+    r = np.concatenate([rng.normal(0.0004, 0.0015, k), rng.uniform(-0.03, 0.03, n - k)])
+    r = r[np.abs(r) <= 0.03]
+    want = _plane_mixture_ref(r, 0.004, 0.03, 0.2)
+    ok, sigma, mean = kernels.plane_mixture(r, 0.004, 0.03, 0.2, 0.00025, 50)
+    assert ok == (want is not None) == (plane_share > 0.1)
+    if ok:
+        np.testing.assert_allclose([sigma, mean], want, rtol=0, atol=1e-12)
+        assert abs(sigma - 0.0015) < 0.0002

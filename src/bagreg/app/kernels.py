@@ -905,3 +905,36 @@ def outline_fit(
         if it >= 2 and np.abs(step[:3]).max() < 1e-4:
             break
     return True, p, apart
+
+
+@_jit
+def plane_mixture(
+    r: np.ndarray, sigma: float, half: float, min_share: float, min_sigma: float, rounds: int
+) -> tuple[bool, float, float]:
+    """``support._plane_mixture``'s expectation-maximisation: ``(ok, sigma, mean)`` of the
+    normal part of a normal plus uniform (over ``[-half, half]``) mixture fitted to the
+    distances ``r`` from ``sigma``; not ok where the normal part's share falls under
+    ``min_share``; its sigma kept over ``min_sigma``."""
+    n = len(r)
+    mean, share = 0.0, 0.5
+    w = np.empty(n)
+    uniform = 1.0 / (2 * half)
+    for _ in range(rounds):
+        norm = share / (sigma * np.sqrt(2 * np.pi))
+        total = wr = 0.0
+        for i in range(n):
+            t = (r[i] - mean) / sigma
+            g = norm * np.exp(-0.5 * t * t)
+            w[i] = g / (g + (1.0 - share) * uniform)
+            total += w[i]
+            wr += w[i] * r[i]
+        share = total / n
+        if share < min_share:
+            return False, sigma, mean
+        mean = wr / total
+        var = 0.0
+        for i in range(n):
+            d = r[i] - mean
+            var += w[i] * d * d
+        sigma = max(np.sqrt(var / total), min_sigma)
+    return True, sigma, mean

@@ -244,19 +244,20 @@ def plane_spread(points: np.ndarray, normal: np.ndarray, offset: float) -> float
 def _plane_mixture(r: np.ndarray, sigma: float) -> tuple[float, float] | None:
     """``(sigma, mean)`` of the normal part of a normal plus uniform mixture fitted to the
     distances ``r`` (all within ``3 * PLANE_DISTANCE``) by expectation-maximisation from
-    ``sigma``; ``None`` where the normal part holds under ``SPREAD_MIN_SHARE`` of them."""
-    half = 3 * PLANE_DISTANCE
-    mean, share = 0.0, 0.5
-    for _ in range(50):
-        g = share * np.exp(-0.5 * ((r - mean) / sigma) ** 2) / (sigma * np.sqrt(2 * np.pi))
-        w = g / (g + (1.0 - share) / (2 * half))
-        share = float(w.mean())
-        if share < SPREAD_MIN_SHARE:
-            return None
-        mean = float(w @ r / w.sum())
-        # not below a quarter of the 1 mm depth steps' own spread
-        sigma = max(float(np.sqrt(w @ (r - mean) ** 2 / w.sum())), 0.00025)
-    return sigma, mean
+    ``sigma`` (50 rounds, compiled: ``kernels.plane_mixture``); ``None`` where the normal
+    part holds under ``SPREAD_MIN_SHARE`` of them."""
+    from bagreg.app import kernels
+
+    # not below a quarter of the 1 mm depth steps' own spread
+    ok, sigma, mean = kernels.plane_mixture(
+        np.ascontiguousarray(r, dtype=np.float64),
+        sigma,
+        3 * PLANE_DISTANCE,
+        SPREAD_MIN_SHARE,
+        0.00025,
+        50,
+    )
+    return (sigma, mean) if ok else None
 
 
 def _stands_out(counts: np.ndarray, p: int, w: int) -> bool:
