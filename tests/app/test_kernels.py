@@ -635,3 +635,64 @@ def test_plane_mixture_is_the_numpy_em(rng, plane_share):
     if ok:
         np.testing.assert_allclose([sigma, mean], want, rtol=0, atol=1e-12)
         assert abs(sigma - 0.0015) < 0.0002
+
+
+def _side_cover_ref(q, cand, fp, hm, view):
+    """``side_cover`` as NumPy computed it."""
+    from bagreg.app.instances_search import OUTLINE_CORNER, OUTLINE_OUTLIER
+
+    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
+    d = q - [cand.x, cand.y]
+    u, v = d @ [c, s], d @ [-s, c]
+    step, out = hm.cell, []
+    hl, hw = fp.length / 2, fp.width / 2
+    for across, along, half, off in (
+        (u, v, hw, hl),
+        (u, v, hw, -hl),
+        (v, u, hl, hw),
+        (v, u, hl, -hw),
+    ):
+        t = np.arange(-half + OUTLINE_CORNER, half - OUTLINE_CORNER, step) + step / 2
+        seen = np.ones(len(t), dtype=bool)
+        if view is not None:
+            uv = np.column_stack(
+                [np.full_like(t, off), t] if across is u else [t, np.full_like(t, off)]
+            )
+            rc = hm.cell_of(uv @ np.array([[c, s], [-s, c]]) + [cand.x, cand.y])
+            ok = (rc >= 0).all(axis=1) & (rc[:, 0] < view.shape[0]) & (rc[:, 1] < view.shape[1])
+            seen[:] = False
+            seen[ok] = view[rc[ok, 0], rc[ok, 1]]
+        if seen.sum() * step < SIDE_IN_VIEW:
+            out.append(None)
+            continue
+        inside = np.sign(off) * (off - across)
+        near = (inside >= -OUTLINE_REACH) & (inside <= OUTLINE_MAX_INSET)
+        near &= np.abs(along) < half - OUTLINE_CORNER
+        if not near.any():
+            out.append((0.0, 0.0))
+            continue
+        line = float(np.median(inside[near]))
+        on = near & (np.abs(inside - line) <= OUTLINE_OUTLIER)
+        bins = np.floor((along[on] + half - OUTLINE_CORNER) / step).astype(int)
+        bins = np.unique(bins[(bins >= 0) & (bins < len(t))])
+        out.append((float(seen[bins].sum() / seen.sum()), line))
+    return out
+
+
+def test_side_cover_is_the_numpy_cover(rng):
+    from bagreg.app.instances_search import side_cover
+
+    hm, fp, poses, view = _pallet(rng)
+    dips = np.zeros(hm.height.shape, dtype=bool)
+    covers = []
+    for cand in _candidates(rng, poses):
+        for v in (None, view):
+            q = outline_points(cand, fp, hm, dips, 0.015, v)
+            want = _side_cover_ref(q, cand, fp, hm, v)
+            got = side_cover(q, cand, fp, hm, v)
+            assert [k is None for k in got] == [k is None for k in want]
+            for g, w in zip(got, want, strict=True):
+                if w is not None:
+                    assert g[0] == w[0] and abs(g[1] - w[1]) < 1e-12
+                    covers.append(g[0])
+    assert len(covers) > 50 and 0.1 < np.median(covers) and min(covers) < 0.9

@@ -609,42 +609,17 @@ def side_cover(
     ``OUTLINE_MAX_INSET`` inside (its rounded edge's inset), and it runs where points lie
     within ``OUTLINE_OUTLIER`` of that line: a carton's own outline runs all along its
     sides, while a pose turned off it crosses it."""
-    c, s = np.cos(cand.yaw), np.sin(cand.yaw)
-    d = q - [cand.x, cand.y]
-    u, v = d @ [c, s], d @ [-s, c]
-    step, out = hm.cell, []
-    hl, hw = fp.length / 2, fp.width / 2
-    for across, along, half, off in (
-        (u, v, hw, hl),
-        (u, v, hw, -hl),
-        (v, u, hl, hw),
-        (v, u, hl, -hw),
-    ):
-        t = np.arange(-half + OUTLINE_CORNER, half - OUTLINE_CORNER, step) + step / 2
-        seen = np.ones(len(t), dtype=bool)
-        if view is not None:
-            uv = np.column_stack(
-                [np.full_like(t, off), t] if across is u else [t, np.full_like(t, off)]
-            )
-            rc = hm.cell_of(uv @ np.array([[c, s], [-s, c]]) + [cand.x, cand.y])
-            ok = (rc >= 0).all(axis=1) & (rc[:, 0] < view.shape[0]) & (rc[:, 1] < view.shape[1])
-            seen[:] = False
-            seen[ok] = view[rc[ok, 0], rc[ok, 1]]
-        if seen.sum() * step < SIDE_IN_VIEW:
-            out.append(None)
-            continue
-        inside = np.sign(off) * (off - across)  # how far inside the side
-        near = (inside >= -OUTLINE_REACH) & (inside <= OUTLINE_MAX_INSET)
-        near &= np.abs(along) < half - OUTLINE_CORNER
-        if not near.any():
-            out.append((0.0, 0.0))
-            continue
-        line = float(np.median(inside[near]))
-        on = near & (np.abs(inside - line) <= OUTLINE_OUTLIER)
-        bins = np.floor((along[on] + half - OUTLINE_CORNER) / step).astype(int)
-        bins = np.unique(bins[(bins >= 0) & (bins < len(t))])
-        out.append((float(seen[bins].sum() / seen.sum()), line))
-    return out
+    consts = [OUTLINE_CORNER, OUTLINE_REACH, OUTLINE_MAX_INSET, OUTLINE_OUTLIER, SIDE_IN_VIEW]
+    got = kernels.side_cover(
+        np.ascontiguousarray(q, dtype=np.float64).reshape(-1, 2),
+        np.array([cand.x, cand.y, np.cos(cand.yaw), np.sin(cand.yaw)]),
+        np.array([fp.length / 2, fp.width / 2]),
+        np.array([*hm.origin, hm.cell]),
+        np.zeros((1, 1), dtype=bool) if view is None else view,
+        view is not None,
+        np.array(consts),
+    )
+    return [None if np.isnan(k[0]) else (float(k[0]), float(k[1])) for k in got]
 
 
 def corner_holds(covers: list[tuple[float, float] | None]) -> bool:

@@ -938,3 +938,80 @@ def plane_mixture(
             var += w[i] * d * d
         sigma = max(np.sqrt(var / total), min_sigma)
     return True, sigma, mean
+
+
+@_jit
+def side_cover(
+    q: np.ndarray,
+    pose: np.ndarray,
+    halves: np.ndarray,
+    grid: np.ndarray,
+    view: np.ndarray,
+    use_view: bool,
+    consts: np.ndarray,
+) -> np.ndarray:
+    """``(4, 2)`` ``instances_search.side_cover`` of the footprint at ``pose`` ``(x, y, cos
+    yaw, sin yaw)``, half length and width ``halves``: for each side (both ends, then both
+    sides) its cover and inset, NaN for a side out of view. ``consts``: ``OUTLINE_CORNER``,
+    ``OUTLINE_REACH``, ``OUTLINE_MAX_INSET``, ``OUTLINE_OUTLIER``, ``SIDE_IN_VIEW``."""
+    corner, reach, max_inset, outlier, side_in_view = (
+        consts[0],
+        consts[1],
+        consts[2],
+        consts[3],
+        consts[4],
+    )
+    x, y, c, s = pose[0], pose[1], pose[2], pose[3]
+    ox, oy, step = grid[0], grid[1], grid[2]
+    R, C = view.shape
+    n = len(q)
+    u, v = np.empty(n), np.empty(n)
+    for i in range(n):
+        dx, dy = q[i, 0] - x, q[i, 1] - y
+        u[i], v[i] = dx * c + dy * s, dx * -s + dy * c
+    hl, hw = halves[0], halves[1]
+    out = np.full((4, 2), np.nan)
+    inside = np.empty(n)
+    for side in range(4):
+        end = side < 2  # an end: across is u, along v
+        half = hw if end else hl
+        off = (hl if end else hw) * (1.0 if side % 2 == 0 else -1.0)
+        t = np.arange(-half + corner, half - corner, step) + step / 2
+        seen = np.ones(len(t), dtype=np.bool_)
+        if use_view:
+            for k in range(len(t)):
+                uu, vv = (off, t[k]) if end else (t[k], off)
+                px, py = uu * c + vv * -s + x, uu * s + vv * c + y
+                r, col = _cell(px, py, ox, oy, step)
+                seen[k] = 0 <= r < R and 0 <= col < C and view[r, col]
+        n_seen = seen.sum()
+        if n_seen * step < side_in_view:
+            continue
+        sign = 1.0 if off > 0 else -1.0
+        m = 0
+        for i in range(n):
+            across, along = (u[i], v[i]) if end else (v[i], u[i])
+            d = sign * (off - across)  # how far inside the side
+            if -reach <= d <= max_inset and abs(along) < half - corner:
+                inside[m] = d
+                m += 1
+        if m == 0:
+            out[side, 0], out[side, 1] = 0.0, 0.0
+            continue
+        line = np.median(inside[:m])
+        hit = np.zeros(len(t), dtype=np.bool_)
+        for i in range(n):
+            across, along = (u[i], v[i]) if end else (v[i], u[i])
+            d = sign * (off - across)
+            if not (-reach <= d <= max_inset and abs(along) < half - corner):
+                continue
+            if abs(d - line) <= outlier:
+                b = np.int64(np.floor((along + half - corner) / step))
+                if 0 <= b < len(t):
+                    hit[b] = True
+        k_seen = 0
+        for b in range(len(t)):
+            if hit[b] and seen[b]:
+                k_seen += 1
+        out[side, 0], out[side, 1] = k_seen / n_seen, line
+    return out
