@@ -320,32 +320,45 @@ def _inside(xc: float, yc: float, pose: np.ndarray, half_l: float, half_w: float
 
 
 @_jit
-def _labels(mask: np.ndarray) -> np.ndarray:
-    """The 4-connected regions of ``mask`` numbered from 1 in the order their first cells
-    come row by row (as ``scipy.ndimage.label`` numbers them), 0 off it."""
+def _largest_under(mask: np.ndarray, core: np.ndarray):
+    """The 4-connected region of ``mask`` holding the most ``core`` cells (of as many, the one
+    whose first cell comes first row by row: the lowest of ``scipy.ndimage.label``'s labels,
+    as ``np.bincount(...).argmax()`` picks it), or ``None`` where no region holds one. Only
+    the regions under the core are flooded."""
     R, C = mask.shape
-    lab = np.zeros((R, C), dtype=np.int64)
+    seen = np.zeros((R, C), dtype=np.bool_)
+    best = np.zeros((R, C), dtype=np.bool_)
     stack = np.empty(R * C, dtype=np.int64)
-    n = 0
+    members = np.empty(R * C, dtype=np.int64)
+    best_count, best_first = 0, R * C
     for r0 in range(R):
         for c0 in range(C):
-            if not mask[r0, c0] or lab[r0, c0]:
+            if not core[r0, c0] or seen[r0, c0]:
                 continue
-            n += 1
-            lab[r0, c0] = n
-            top = 0
+            seen[r0, c0] = True
             stack[0] = r0 * C + c0
-            top = 1
+            top, n, count, first = 1, 0, 0, r0 * C + c0
             while top:
                 top -= 1
-                r, c = divmod(stack[top], C)
+                k = stack[top]
+                members[n] = k
+                n += 1
+                first = min(first, k)
+                r, c = divmod(k, C)
+                count += core[r, c]
                 for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
                     rr, cc = r + dr, c + dc
-                    if 0 <= rr < R and 0 <= cc < C and mask[rr, cc] and not lab[rr, cc]:
-                        lab[rr, cc] = n
+                    if 0 <= rr < R and 0 <= cc < C and mask[rr, cc] and not seen[rr, cc]:
+                        seen[rr, cc] = True
                         stack[top] = rr * C + cc
                         top += 1
-    return lab
+            if count > best_count or (count == best_count and first < best_first):
+                best_count, best_first = count, first
+                best[:] = False
+                for m in range(n):
+                    r, c = divmod(members[m], C)
+                    best[r, c] = True
+    return best if best_count > 0 else None
 
 
 @_jit
@@ -403,18 +416,14 @@ def outline_points(
             win[i, j] = _own(height, dips, r, c, pose, ox, oy, cell, band) and (
                 not use_view or view[r, c]
             )
-    lab = _labels(win)
-    n = lab.max()
-    count = np.zeros(n + 1, dtype=np.int64)
+    core = np.zeros((R, C), dtype=np.bool_)
     for i in range(R):
         for j in range(C):
-            if lab[i, j] > 0:
-                xc, yc = ox + (c0 + j + 0.5) * cell, oy + (r0 + i + 0.5) * cell
-                if _inside(xc, yc, pose, halves[0, 0], halves[1, 0]):
-                    count[lab[i, j]] += 1
-    if n == 0 or count.max() == 0:
+            xc, yc = ox + (c0 + j + 0.5) * cell, oy + (r0 + i + 0.5) * cell
+            core[i, j] = win[i, j] and _inside(xc, yc, pose, halves[0, 0], halves[1, 0])
+    own_region = _largest_under(win, core)
+    if own_region is None:
         return np.zeros((0, 2))
-    own = np.argmax(count)
     region = np.zeros((R, C), dtype=np.bool_)
     reach = np.zeros((R, C), dtype=np.bool_)
     for i in range(R):
@@ -424,7 +433,7 @@ def outline_points(
             # the top's holes (no depth) deeper inside than an edge's inset are top
             hole = not np.isfinite(height[r, c]) and (not use_view or view[r, c])
             hole = hole and _inside(xc, yc, pose, halves[0, 1], halves[1, 1])
-            region[i, j] = lab[i, j] == own or hole
+            region[i, j] = own_region[i, j] or hole
             reach[i, j] = _inside(xc, yc, pose, halves[0, 2], halves[1, 2])
     region = fill_holes(region)
     pts = []
