@@ -305,15 +305,16 @@ def top_mask(hm: HeightMap, top: float, band: float, dips: np.ndarray) -> np.nda
         return (np.abs(hm.height - top) <= band) & ~dips
 
 
-def _turned_integrals(
+def _turned(
     maps: np.ndarray, yaw: float, size: int, pad: int
-) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
-    """The integral images (``kernels.turned_integrals``, padded by ``pad``) of ``maps``
-    ``(K, R, C)`` resampled (nearest cell, 0 outside) on a grid whose columns run along
-    ``yaw`` and rows along ``yaw + 90``: the part, ``pad`` cells wider all round, of a
-    ``size x size`` grid centred on the maps' centre that holds the turned maps; that part's
-    ``(rows, cols)``; and the ``(2, 3)`` affine taking ``(row, col, 1)`` of it to ``(row,
-    col)`` of ``maps``. (Nearest, not bilinear: the maps are already 2x2 averages.)"""
+) -> tuple[int, int, float, float, float, float, np.ndarray]:
+    """The grid ``maps`` ``(K, R, C)`` are turned onto (``kernels.turned_integrals``, nearest
+    cell): its columns run along ``yaw`` and its rows along ``yaw + 90``; it is the part,
+    ``pad`` cells wider all round, of a ``size x size`` grid centred on the maps' centre that
+    holds the turned maps. Returns its ``rows, cols``, the cosine and sine of ``yaw``, the
+    offsets of the map cell its cell ``(0, 0)`` samples, and the ``(2, 3)`` affine taking
+    ``(row, col, 1)`` of it to ``(row, col)`` of ``maps``. (Nearest, not bilinear: the maps
+    are already 2x2 averages.)"""
     c, s = np.cos(yaw), np.sin(yaw)
     M = np.array([[c, s], [-s, c]])  # (r, c') -> (i, j): i = c r + s c', j = -s r + c c'
     centre_in = (np.array(maps.shape[1:]) - 1) / 2
@@ -327,8 +328,8 @@ def _turned_integrals(
     hi = np.clip(np.ceil(on_grid.max(axis=0)).astype(int) + 1 + pad, 0, size)
     offset = offset + M @ lo
     rows, cols = (int(n) for n in hi - lo)
-    integral = kernels.turned_integrals(maps, rows, cols, c, s, offset[0], offset[1], pad)
-    return integral, (rows, cols), np.concatenate([M, offset[:, None]], axis=1)
+    A = np.concatenate([M, offset[:, None]], axis=1)
+    return rows, cols, float(c), float(s), float(offset[0]), float(offset[1]), A
 
 
 def _pad(fp: Footprint, cell: float) -> int:
@@ -349,12 +350,13 @@ def score_maps(
 ) -> np.ndarray:
     """``shape`` float32: the score ``edge - FILL_WEIGHT * deficit`` of the axis-aligned
     footprint (length along columns) indexed by each cell ``(r, c)`` (``coarse_candidates``
-    says where its centre lies), from the integral images (``_turned_integrals``, padded by at
-    least ``_pad(fp, cell)``: more adds only zeros) of float ``top``, ``valid`` and ``edge``
-    maps of that ``shape`` (fractions of a cell: ``edge`` is 1 on a valid cell not on top, 1/2
-    on an invalid one within sight of valid ones, 0 on top or unseen). ``edge``: the mean of
-    the two lowest of the four strips' just outside the sides; ``deficit``: the fraction of
-    the core's valid cells not on top. ``-inf`` where too little of the core is valid.
+    says where its centre lies), from the integral images (``kernels.turned_integrals``,
+    padded by at least ``_pad(fp, cell)``: more adds only zeros) of float ``top``, ``valid``
+    and ``edge`` maps of that ``shape`` (fractions of a cell: ``edge`` is 1 on a valid cell
+    not on top, 1/2 on an invalid one within sight of valid ones, 0 on top or unseen).
+    ``edge``: the mean of the two lowest of the four strips' just outside the sides;
+    ``deficit``: the fraction of the core's valid cells not on top. ``-inf`` where too little
+    of the core is valid.
 
     ``Ii``: the integral image of the fraction of each cell in the camera's view (``View.map``;
     ``edge`` must be 0 outside it), or ``None``. A footprint cut by the border is then scored on
@@ -364,6 +366,27 @@ def score_maps(
 
     ``floor``: a cell that cannot score that much (its core's top too small a fraction of its
     valid cells) is left at ``-inf`` unscored."""
+    core, sides, areas, consts = _score_geometry(fp, cell, Ii is not None, floor)
+    return kernels.score_map(
+        It,
+        Iv,
+        Ie,
+        It if Ii is None else Ii,
+        Ii is not None,
+        pad,
+        *shape,
+        core,
+        sides,
+        areas,
+        consts,
+    )
+
+
+def _score_geometry(
+    fp: Footprint, cell: float, with_view: bool, floor: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``kernels.score_map``'s ``core``, ``sides``, ``areas`` and ``consts`` for footprint
+    ``fp`` on cells of ``cell`` (``score_maps``)."""
     L, W = round(fp.length / cell), round(fp.width / cell)
     m, w = round(CORE_MARGIN / cell), max(1, round(STRIP / cell))
     lr, lc = -(W // 2), -(L // 2)  # the footprint spans rows [r + lr, r + lr + W), cols ...
@@ -380,25 +403,13 @@ def score_maps(
     areas = ((sides[:, 1] - sides[:, 0]) * (sides[:, 3] - sides[:, 2])).astype(np.float32)
     # the thresholds rounded to float32, as NumPy compares a Python float with a float32 map
     f32 = np.float32
-    if Ii is None:
+    if not with_view:
         consts = [f32(MIN_VALID * core_area), f32(0.0), f32(0.0), f32(FILL_WEIGHT)]
     else:
         consts = [f32(MIN_VALID), f32(MIN_IN_VIEW * core_area), f32(SIDE_IN_VIEW / cell * w)]
         consts.append(f32(FILL_WEIGHT))
     consts.append(f32(floor))
-    return kernels.score_map(
-        It,
-        Iv,
-        Ie,
-        It if Ii is None else Ii,
-        Ii is not None,
-        pad,
-        *shape,
-        core,
-        sides,
-        areas,
-        np.array(consts, dtype=np.float32),
-    )
+    return core, sides, areas, np.array(consts, dtype=np.float32)
 
 
 def _across(fp: Footprint) -> Footprint:
@@ -467,38 +478,37 @@ def coarse_candidates(
     # ways round on each
     pad = max(_pad(f, cell) for fp in fps for f in (fp, _across(fp)))
 
+    # what each footprint, and each way round, is scored with: the same at every yaw
+    specs = []  # (template, turn, footprint scored)
+    for k, fp in enumerate(fps):
+        for turn in (0, 1) if fp.turns > 90.0 else (0,):
+            specs.append((k, turn, _across(fp) if turn else fp))
+    geometry = [_score_geometry(f, cell, views is not None, COARSE_MIN_SCORE) for _, _, f in specs]
+    cores, sides, areas, consts = (np.stack(g) for g in zip(*geometry, strict=True))
+    ats = np.array([per * k + 1 for k, _, _ in specs])  # each one's top map
+    nms = np.array([max(3, round(0.25 * fps[k].width / cell) | 1) for k, _, _ in specs])
+    # each footprint's centre relative to the cell it is indexed by (``score_maps``)
+    L = np.array([round(f.length / cell) for _, _, f in specs])
+    W = np.array([round(f.width / cell) for _, _, f in specs])
+    dr, dc = (-(W // 2) + W / 2 - 0.5).tolist(), (-(L // 2) + L / 2 - 0.5).tolist()
+
     def one_yaw(deg: float) -> list[tuple]:
-        # every map's integral image, once for all the footprints
-        integral, shape, A = _turned_integrals(maps, np.radians(deg), size, pad)
-        got: list[tuple] = []
-        for k, fp in enumerate(fps):
-            at = per * k + 1
-            view = None if views is None else integral[at + 2]
-            found = []
-            for turn in (0, 1) if fp.turns > 90.0 else (0,):
-                f = _across(fp) if turn else fp
-                s = score_maps(
-                    integral[at],
-                    integral[0],
-                    integral[at + 1],
-                    view,
-                    pad,
-                    shape,
-                    f,
-                    cell,
-                    COARSE_MIN_SCORE,
-                )
-                nms = max(3, round(0.25 * fp.width / cell) | 1)
-                r, c = kernels.peaks(s, nms, np.float32(COARSE_MIN_SCORE))
-                L, W = round(f.length / cell), round(f.width / cell)
-                # the footprint's centre relative to the cell it is indexed by (``score_maps``)
-                dr, dc = -(W // 2) + W / 2 - 0.5, -(L // 2) + L / 2 - 0.5
-                ij = A @ np.stack([r + dr, c + dc, np.ones(len(r))])  # (2, K) coarse (row, col)
-                x = hm.origin[0] + (ij[1] + c0 + 0.5) * cell
-                y = hm.origin[1] + (ij[0] + r0 + 0.5) * cell
-                found.append((s[r, c], x, y, np.full(len(r), np.radians(deg + 90.0 * turn))))
-            got.append(tuple(np.concatenate(a) for a in zip(*found, strict=True)))
-        return got
+        turned = _turned(maps, np.radians(deg), size, pad)
+        # every map's integral image once for all the footprints, each footprint's score
+        # and its maxima, in one compiled call
+        score, r, c, which = kernels.coarse_maxima(
+            maps, *turned[:6], pad, ats, views is not None, cores, sides, areas, consts, nms
+        )
+        A = turned[6]
+        got: list[list] = [[] for _ in fps]
+        for j, (k, turn, _) in enumerate(specs):
+            at = which == j
+            rj, cj = r[at], c[at]
+            ij = A @ np.stack([rj + dr[j], cj + dc[j], np.ones(len(rj))])  # coarse (row, col)
+            x = hm.origin[0] + (ij[1] + c0 + 0.5) * cell
+            y = hm.origin[1] + (ij[0] + r0 + 0.5) * cell
+            got[k].append((score[at], x, y, np.full(len(rj), np.radians(deg + 90.0 * turn))))
+        return [tuple(np.concatenate(a) for a in zip(*g, strict=True)) for g in got]
 
     yaws = np.arange(0.0, 90.0, YAW_STEP)  # degrees
     if workers > 1:  # NumPy's and SciPy's array work runs outside the GIL

@@ -1024,3 +1024,63 @@ def side_cover(
                 k_seen += 1
         out[side, 0], out[side, 1] = k_seen / n_seen, line
     return out
+
+
+@_jit
+def coarse_maxima(
+    maps: np.ndarray,
+    rows: int,
+    cols: int,
+    c: float,
+    s: float,
+    off_i: float,
+    off_j: float,
+    pad: int,
+    ats: np.ndarray,
+    use_view: bool,
+    cores: np.ndarray,
+    sides: np.ndarray,
+    areas: np.ndarray,
+    consts: np.ndarray,
+    nms: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``footprints.coarse_candidates`` at one yaw: the maps (valid, then per template its
+    top, edge and, ``use_view``, view maps) turned (``turned_integrals``), and for each
+    footprint ``j`` (its top map ``maps[ats[j]]``, its ``score_map`` geometry ``cores[j]``,
+    ``sides[j]``, ``areas[j]``, ``consts[j]``) the local maxima of its score over the floor
+    (``peaks``, windows ``nms[j]`` wide): their scores, rows, columns (on the turned grid)
+    and ``j``, footprint after footprint."""
+    integral = turned_integrals(maps, rows, cols, c, s, off_i, off_j, pad)
+    score = [np.float32(0.0) for _ in range(0)]  # (typed empty lists)
+    rr = [0 for _ in range(0)]
+    cc = [0 for _ in range(0)]
+    which = [0 for _ in range(0)]
+    for j in range(len(ats)):
+        a = ats[j]
+        Ii = integral[a + 2] if use_view else integral[a]
+        m = score_map(
+            integral[a],
+            integral[0],
+            integral[a + 1],
+            Ii,
+            use_view,
+            pad,
+            rows,
+            cols,
+            cores[j],
+            sides[j],
+            areas[j],
+            consts[j],
+        )
+        r, q = peaks(m, nms[j], consts[j][4])
+        for k in range(len(r)):
+            score.append(m[r[k], q[k]])
+            rr.append(r[k])
+            cc.append(q[k])
+            which.append(j)
+    return (
+        np.array(score, dtype=np.float32),
+        np.array(rr, dtype=np.int64),
+        np.array(cc, dtype=np.int64),
+        np.array(which, dtype=np.int64),
+    )
