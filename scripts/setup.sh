@@ -66,5 +66,9 @@ if [ "${BAGREG_GOICP:-1}" != 0 ] && ! "$VENV/bin/python" -c "import py_goicp" 2>
     echo "setup: py-goicp did not build ($VENV/goicp-build.log); goicp stays unavailable" >&2
   fi
 fi
+# The carton search's compiled loops (Numba) are compiled once into their cache here, not on
+# a user's first `bagreg locate` (about a minute).
+echo "setup: compiling the carton search's kernels (about a minute, once)"
+"$VENV/bin/python" scripts/warm_kernels.py
 touch "$VENV/.installed"
 echo "setup: ready ($VENV)"
