@@ -136,7 +136,9 @@ def locate_packages(
     pts = np.asarray(points, np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise BagregError(f"expected an (N, 3) cloud, got shape {pts.shape}")
-    pts = pts[finite_rows(pts)]
+    finite = finite_rows(pts)
+    if not finite.all():  # (a frame read from a file holds its finite points only)
+        pts = pts[finite]
     frame = "camera" if T_base_camera is None else "base"
     T_fc = np.eye(4) if T_base_camera is None else np.asarray(T_base_camera, np.float64)
     cand = pts[roi_mask(pts, roi, None if T_base_camera is None else T_fc)]
