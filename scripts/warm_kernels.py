@@ -1,25 +1,20 @@
 """Compiles the carton search's kernels (``bagreg.app.kernels``) into Numba's cache by
-locating the cartons of one synthetic pallet: the first ``locate`` after an install then
-loads them (about a second) instead of compiling them (about a minute). ``make`` runs it once
-after installing; running it again costs only the loading."""
+locating the cartons of one synthetic pallet (``bagreg.app.locate.warm_up_cartons``): the
+first ``locate`` after an install then loads them (about a second) instead of compiling them
+(about a minute). ``make`` runs it once after installing; running it again costs only the
+loading."""
 
 import time
 
-from bagreg.app.locate import LocateConfig, locate
+from bagreg.app.locate import warm_up_cartons
 from bagreg.data.carton_pallet import render
-from bagreg.io import depth_to_points
 
 
 def main() -> None:
     t = time.perf_counter()
-    scene = render(0)
-    points = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
-    config = LocateConfig(roi=(-0.02, 1.75, -0.02, 1.45))
-    res = locate(points, "box:0.4x0.3x0.2,box:0.6x0.4x0.25", scene.T_base_camera, config)
-    if len(res.bags) != len(scene.cartons):
-        raise SystemExit(
-            f"warm_kernels: found {len(res.bags)} of the pallet's {len(scene.cartons)} cartons"
-        )
+    found, cartons = warm_up_cartons(), len(render(0).cartons)
+    if found != cartons:
+        raise SystemExit(f"warm_kernels: found {found} of the pallet's {cartons} cartons")
     print(f"warm_kernels: ready ({time.perf_counter() - t:.0f} s)")
 
 

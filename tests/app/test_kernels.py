@@ -696,3 +696,12 @@ def test_side_cover_is_the_numpy_cover(rng):
                     assert g[0] == w[0] and abs(g[1] - w[1]) < 1e-12
                     covers.append(g[0])
     assert len(covers) > 50 and 0.1 < np.median(covers) and min(covers) < 0.9
+
+
+def test_warm_up_pallet_locates_all_its_cartons():
+    """``warm_up_cartons`` (run by ``scripts/warm_kernels.py`` at install and by the service
+    before it is ready) takes every kernel through a whole ``locate`` of 13 touching cartons."""
+    from bagreg.app.locate import warm_up_cartons
+    from bagreg.data.carton_pallet import render
+
+    assert warm_up_cartons() == len(render(0).cartons) == 13

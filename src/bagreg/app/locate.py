@@ -421,3 +421,22 @@ def _noise_settings(
         "inlier_distance_m": used,
     }
     return replace(cfg, inlier_distance=used), settings
+
+
+#: the templates and region of interest of ``warm_up_cartons``' pallet (``bm_cartons``')
+WARM_UP_CARTONS = "box:0.4x0.3x0.2,box:0.6x0.4x0.25"
+WARM_UP_ROI = (-0.02, 1.75, -0.02, 1.45)
+
+
+def warm_up_cartons() -> int:
+    """Locates the cartons of one synthetic pallet (``data.carton_pallet``, seed 0): the first
+    call after an install compiles the carton search's kernels (``app.kernels``, about 45 s)
+    into Numba's cache, and later processes load them (about a second) before their first
+    frame instead of during it. Returns how many of its cartons were located."""
+    from bagreg.data.carton_pallet import render
+    from bagreg.io import depth_to_points
+
+    scene = render(0)
+    points = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    res = locate(points, WARM_UP_CARTONS, scene.T_base_camera, LocateConfig(roi=WARM_UP_ROI))
+    return len(res.bags)

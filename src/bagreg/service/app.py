@@ -166,15 +166,17 @@ def _service(request: Request) -> Service:
 
 def warm_up(svc: Service) -> None:
     """Pays, before the first request, for what the first request would: imports, the
-    templates and their normals, and one ``locate`` with the service's own method and
-    weights (for dcdnet: the very network ``locate`` loads, not a default one)."""
-    from bagreg.app.locate import LocateConfig, locate, resolve_template
+    templates and their normals, one ``locate`` with the service's own method and weights
+    (for dcdnet: the very network ``locate`` loads, not a default one), and one of a carton
+    pallet (the carton search's compiled kernels loaded: ~1 s, else on the first request)."""
+    from bagreg.app.locate import LocateConfig, locate, resolve_template, warm_up_cartons
     from bagreg.data.bags import TEMPLATES
 
     for name in TEMPLATES:
         resolve_template(name)
     cfg = LocateConfig(method=svc.cfg.locate_method, weights=svc.cfg.weights)
     locate(warm_up_scene(), WARM_UP_TEMPLATE, None, cfg)
+    warm_up_cartons()
     svc.ready = True
 
 
