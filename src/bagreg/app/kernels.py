@@ -1,15 +1,19 @@
-"""Compiled loops of the carton search (Numba), for the work NumPy does as many passes over
-whole maps: turning the coarse maps, their integral images, the coarse score of every
-position and its local maxima.
+"""Compiled loops of the carton search (Numba), for what NumPy did as many calls on small or
+medium arrays per candidate, or as many passes over whole maps: the coarse search (turning
+the maps, their integral images, every position's score, its maxima), the refinement, the
+outline's points and fit, the own-top score, the neighbours' fills, the overlap test, a
+carton's points, the checks' nearest-point distances, the support's mixture fit.
 
-Each kernel gives, to the bit, what the NumPy expressions it replaced gave (the tests in
-``tests/app/test_kernels.py`` hold them to NumPy versions written out there): the same
-float32 operations in the same order, with the thresholds rounded as NumPy rounds a Python
-float against a float32 array. They release the GIL, so the coarse search's threads run on
-both cores.
+``tests/app/test_kernels.py`` holds each kernel to the NumPy it replaced, written out there.
+Most give it to the bit (counts, and the coarse maps' multiples of 1/8, sum exactly in any
+order; thresholds are rounded as NumPy rounds a Python float against a float32 array); those
+that sum floats (``refine``, ``outline_fit``, ``side_cover``, ``plane_mixture``) in another
+order, to 1e-9 of it. They release the GIL, so the coarse search's threads run on both
+cores.
 
-Numba compiles each kernel on its first call (a few seconds) and caches the machine code
-beside this file (``__pycache__``), so later processes load it in milliseconds.
+Numba compiles each kernel on its first call and caches the machine code beside this file
+(``__pycache__``): about 45 s for all of them once (``scripts/warm_kernels.py``, which
+``make`` runs at install), about a second to load them in a new process.
 """
 
 from __future__ import annotations
@@ -311,12 +315,18 @@ def free_fills(
 
 
 @_jit
+def _inside_yaw(px, py, x, y, c, s, half_l, half_w) -> bool:
+    """Whether ``(px, py)`` lies in the ``2 half_l x 2 half_w`` footprint centred on
+    ``(x, y)`` whose length runs along ``(c, s)``."""
+    dx, dy = px - x, py - y
+    return abs(dx * c + dy * s) <= half_l and abs(dy * c - dx * s) <= half_w
+
+
+@_jit
 def _inside(xc: float, yc: float, pose: np.ndarray, half_l: float, half_w: float) -> bool:
     """Whether ``(xc, yc)`` lies in the footprint ``2 half_l x 2 half_w`` at ``pose``
-    (``Candidate.contains``)."""
-    dx, dy = xc - pose[0], yc - pose[1]
-    c, s = pose[2], pose[3]
-    return abs(dx * c + dy * s) <= half_l and abs(dy * c - dx * s) <= half_w
+    ``(x, y, cos yaw, sin yaw, ...)`` (``Candidate.contains``)."""
+    return _inside_yaw(xc, yc, pose[0], pose[1], pose[2], pose[3], half_l, half_w)
 
 
 @_jit
@@ -464,40 +474,6 @@ def outline_points(
 
 
 @_jit
-def _inside_yaw(px, py, x, y, c, s, half_l, half_w) -> bool:
-    """Whether ``(px, py)`` lies in the ``2 half_l x 2 half_w`` footprint centred on
-    ``(x, y)`` whose length runs along ``(c, s)``."""
-    dx, dy = px - x, py - y
-    return abs(dx * c + dy * s) <= half_l and abs(dy * c - dx * s) <= half_w
-
-
-@_jit
-def _solve3(a: np.ndarray, b: np.ndarray) -> tuple[bool, np.ndarray]:
-    """``a x = b`` for a 3 x 3 ``a`` by Gaussian elimination with partial pivoting (as
-    LAPACK's ``gesv``); ``False`` where a pivot is exactly 0 (singular)."""
-    m = np.empty((3, 4))
-    m[:, :3], m[:, 3] = a, b
-    for k in range(3):
-        p = k + np.argmax(np.abs(m[k:, k]))
-        if m[p, k] == 0.0:
-            return False, np.zeros(3)
-        if p != k:
-            for j in range(4):
-                m[k, j], m[p, j] = m[p, j], m[k, j]
-        for i in range(k + 1, 3):
-            f = m[i, k] / m[k, k]
-            for j in range(k, 4):
-                m[i, j] -= f * m[k, j]
-    x = np.empty(3)
-    for i in range(2, -1, -1):
-        t = m[i, 3]
-        for j in range(i + 1, 3):
-            t -= m[i, j] * x[j]
-        x[i] = t / m[i, i]
-    return True, x
-
-
-@_jit
 def _top_plane(pose: np.ndarray, x, y, z, dip: float, max_slope: float) -> None:
     """In place, ``pose`` ``(x, y, yaw, z_top, slope x, slope y)`` with its top's plane fitted
     by least squares to the cells ``x, y, z``, then again on those within ``dip`` of the
@@ -523,7 +499,7 @@ def _top_plane(pose: np.ndarray, x, y, z, dip: float, max_slope: float) -> None:
         if k < 10:
             break
         a = np.array([[sxx, sxy, sx1], [sxy, syy, sy1], [sx1, sy1, float(k)]])
-        ok, sol = _solve3(a, np.array([sxz, syz, sz]))
+        ok, sol = _solve(a, np.array([sxz, syz, sz]))
         if not ok:  # the cells on one line: the least-squares solution of least norm
             dx = np.empty((k, 3))
             zk = np.empty(k)
