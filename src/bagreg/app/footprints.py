@@ -493,13 +493,12 @@ def coarse_candidates(
     dr, dc = (-(W // 2) + W / 2 - 0.5).tolist(), (-(L // 2) + L / 2 - 0.5).tolist()
 
     def one_yaw(deg: float) -> list[tuple]:
-        turned = _turned(maps, np.radians(deg), size, pad)
+        *grid, A = _turned(maps, np.radians(deg), size, pad)
         # every map's integral image once for all the footprints, each footprint's score
         # and its maxima, in one compiled call
         score, r, c, which = kernels.coarse_maxima(
-            maps, *turned[:6], pad, ats, views is not None, cores, sides, areas, consts, nms
+            maps, *grid, pad, ats, views is not None, cores, sides, areas, consts, nms
         )
-        A = turned[6]
         got: list[list] = [[] for _ in fps]
         for j, (k, turn, _) in enumerate(specs):
             at = which == j

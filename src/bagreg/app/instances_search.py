@@ -35,7 +35,7 @@ from bagreg.app.footprints import (
     height_map,
     top_mask,
 )
-from bagreg.app.support import LEAN_BAND_DEG, top_band
+from bagreg.app.support import LEAN_BAND_DEG, MAX_TILT_DEG, top_band
 
 #: a refined candidate is re-scored on the cells within this of its own top plane (metres), or
 #: ``NOISE_BAND`` times the cells' noise where that is more, and kept when it scores at least
@@ -371,8 +371,6 @@ def refine(
     if regions is not None and not cut:
         start = _region_start(cand, fp, hm, regions)
         fixed_yaw, cand = start is not cand, start
-    from bagreg.app.support import MAX_TILT_DEG
-
     reach = np.hypot(fp.length, fp.width) / 2 + 0.05  # the top cells looked at
     consts = [fp.length / 2, fp.width / 2, OWN_MARGIN, DIP, np.tan(np.radians(MAX_TILT_DEG))]
     consts += [EDGE_BAND, np.radians(REFINE_YAW), reach]
