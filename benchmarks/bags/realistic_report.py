@@ -94,12 +94,19 @@ def main() -> None:
     args = ap.parse_args()
     from bagreg.provenance import git_revision
 
-    counts = [int(v) for v in args.scenes.split(",")]
+    try:
+        counts = [int(v) for v in args.scenes.split(",")]
+    except ValueError:
+        counts = []
+    if len(counts) != len(KINDS) or min(counts) < 0 or sum(counts) == 0:
+        ap.error(f"--scenes {args.scenes!r}: give three scene counts >= 0, e.g. 60,60,60")
     stamp = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "git": git_revision()}
     with ProcessPoolExecutor(args.jobs) as pool:
+        # a kind given 0 scenes is left out of the report
         futs = [
             pool.submit(_one, k, n, args.first_seed, args.sensor, args.floor_reference)
             for k, n in zip(KINDS, counts, strict=True)
+            if n > 0
         ]
         rows = [f.result() for f in futs]
     args.out.mkdir(parents=True, exist_ok=True)

@@ -294,3 +294,46 @@ def test_a_sack_s_crown_below_its_template_height_still_stands_on_the_deck(rng):
     )
     assert choose_support(pts, [0.12]).offset == pytest.approx(2.144, abs=0.01)
     assert choose_support(pts, [0.12], low=SACK_TOP_LOW).offset == pytest.approx(2.031, abs=0.01)
+
+
+def test_layering_is_sharpest_along_the_layers(rng):
+    """Flat layers (a deck and two carton tops) stack into a bin or two each along their
+    normal; a direction 3 degrees off spreads each over several."""
+    from bagreg.app.support import _layering
+
+    pts = np.concatenate([_layer(rng, 3000, z, 0.002, half=0.5) for z in (0.75, 0.8, 1.0)])
+    tilt = np.radians(3.0)
+    off = np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    assert _layering(pts @ np.array([0.0, 0.0, 1.0])) > 2 * _layering(pts @ off)
+
+
+def test_a_plane_slicing_through_the_tops_does_not_set_the_planes_direction():
+    """Stereo mixed scene 38034 (1.2 m over the deck: carton tops at two heights, a sack,
+    little deck): RANSAC's plane of most inliers slices 8.9 degrees through them. The planes
+    found along it stack the points twice as sharply, so the direction is theirs: the deck is
+    found, level, and the cartons stand on it. Without that step every plane found but the
+    floor's lay 4.8-8.9 degrees off level (every carton of the frame was lost)."""
+    from bagreg.app import support
+    from bagreg.data.scenes import SceneConfig, render_scene
+    from bagreg.geometry import inverse
+    from bagreg.io import depth_to_points
+
+    scene = render_scene(38034, SceneConfig(kind="mixed", world="pallet"), sensor="stereo")
+    cloud = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    cloud = cloud[np.isfinite(cloud).all(axis=1)]
+    up = inverse(scene.T_base_camera)[:3, 2]  # the base frame's z in the camera frame
+
+    def tilts() -> list[float]:
+        planes, _ = support.planes_and_lesser_peaks(cloud)
+        return [float(np.degrees(np.arccos(min(1.0, abs(n @ up))))) for n, _ in planes]
+
+    assert min(tilts()) < 0.3
+    rounds = support.LAYERING_ROUNDS
+    try:
+        support.LAYERING_ROUNDS = 0
+        assert sorted(tilts())[1] > 4.0
+    finally:
+        support.LAYERING_ROUNDS = rounds
+    found = support.choose_support(cloud, [0.2, 0.25], flat_tops=True)
+    deck = float((scene.T_base_camera @ found.T_camera_support())[2, 3])
+    assert deck == pytest.approx(0.30, abs=0.01)

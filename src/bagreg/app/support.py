@@ -16,12 +16,24 @@ import numpy as np
 
 from bagreg.errors import BagregError, ConfigError
 from bagreg.geometry import make_transform
-from bagreg.preprocess.plane import fit_plane_lsq, segment_plane
+from bagreg.preprocess.plane import PlaneFit, fit_plane_lsq, segment_plane
 
 #: points of a frame the plane direction is found on (RANSAC on a regular subsample)
 PLANE_POINTS = 20_000
 #: a point within this of a plane is on it (metres): RealSense-class noise is 2-5 mm at 2 m
 PLANE_DISTANCE = 0.01
+#: the planes' direction: RANSAC's plane of most inliers, unless one of the planes found
+#: along its normal, fitted on its own points, stacks the frame's points into layers this
+#: many times as sharply (``_layering``): then that plane's normal, and on to the sharpest
+#: plane's found along it while any is sharper (at most this many rounds). A frame of
+#: carton tops at two heights, a sack and little deck (stereo mixed scene 38034, 1.2 m over
+#: the deck) held a plane slicing 8.9 degrees through them with as many inliers as the
+#: deck's direction (17.1% against 17.4%; none of RANSAC's 300 hypotheses lay within a
+#: degree of the deck's): every carton was lost. A plane found along it layered the points
+#: 1.7 times as sharply; three rounds took the direction to 0.1 degrees off the deck's.
+#: (At 1.2 times, 15-22% of the frames of used series 38000 changed direction, by a degree or
+#: less mostly, their results a little better and a little worse.)
+LAYERING_MARGIN, LAYERING_ROUNDS = 1.5, 3
 #: a height bin (metres) holding this fraction of the points or more can be a plane
 MIN_PLANE_FRACTION = 0.01
 #: ... counted over the bins within this many times the dominant plane's noise of it, where
@@ -282,20 +294,58 @@ def parallel_planes(points: np.ndarray, seed: int = 0, weak: bool = False) -> Pl
     return lesser if weak else planes
 
 
+def _layering(heights: np.ndarray) -> float:
+    """How sharply points stack into layers along a direction, from their ``heights`` along
+    it: the chance that two of them share a ``PLANE_DISTANCE`` bin (the sum of the bins'
+    squared shares). Along the support's normal a pallet's deck, the floor and every flat
+    top each fill a bin or two; a direction a few degrees off spreads each over many."""
+    counts = np.bincount(np.floor((heights - heights.min()) / PLANE_DISTANCE).astype(np.int64))
+    c = counts.astype(float)
+    return float((c * c).sum()) / float(len(heights)) ** 2
+
+
 def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, Planes]:
     """``parallel_planes`` and its ``weak`` peaks, from one dominant plane and histogram."""
     stride = max(1, len(points) // PLANE_POINTS)
     sub = points[::stride]
-    dom = segment_plane(sub, PLANE_DISTANCE, 300, seed, score_points=4000)
-    h = dom.signed_distance(sub)
-    lo = np.floor(h.min() / PLANE_DISTANCE)
-    counts = np.bincount(np.floor(h / PLANE_DISTANCE - lo).astype(np.int64))
 
     def peaks_of(mass: np.ndarray, fraction: float = MIN_PLANE_FRACTION) -> np.ndarray:
         padded = np.concatenate([[0], mass, [0]])
         return np.flatnonzero(
             (mass >= padded[:-2]) & (mass > padded[2:]) & (mass >= fraction * len(sub))
         )
+
+    def along(plane: PlaneFit) -> tuple[np.ndarray, float, np.ndarray]:
+        """Heights over ``plane``, the lowest bin's index and the 1 cm bins' counts."""
+        h = plane.signed_distance(sub)
+        lo = np.floor(h.min() / PLANE_DISTANCE)
+        return h, lo, np.bincount(np.floor(h / PLANE_DISTANCE - lo).astype(np.int64))
+
+    dom = segment_plane(sub, PLANE_DISTANCE, 300, seed, score_points=4000)
+    h, lo, counts = along(dom)
+    probe = sub[::4]  # what the layering is judged on
+    need = LAYERING_MARGIN  # the first switch must stack them that much more sharply
+    for _ in range(LAYERING_ROUNDS):  # the direction the planes found along it share
+        layering = _layering(probe @ dom.normal)
+        best = None
+        for p in peaks_of(counts):
+            band = sub[np.abs(h - (lo + p + 0.5) * PLANE_DISTANCE) <= PLANE_DISTANCE]
+            if len(band) < 3:
+                continue
+            centre = band.mean(axis=0)
+            d = band - centre
+            n = np.linalg.eigh(d.T @ d)[1][:, 0]  # the band's plane (its scatter's least axis)
+            got = _layering(probe @ n)
+            if got > need * layering and (best is None or got > best[0]):
+                best = (got, n, centre)
+        if best is None:
+            break
+        _, n, centre = best
+        n, d = (n, -float(n @ centre)) if n @ centre < 0 else (-n, float(n @ centre))
+        inliers = np.abs(sub @ n + d) <= PLANE_DISTANCE
+        dom = PlaneFit(n, d, inliers, float(inliers.mean()))
+        h, lo, counts = along(dom)
+        need = 1.0  # once off, on to the sharpest
 
     def centre_of(p: int) -> float:
         return float((lo + p + 0.5) * PLANE_DISTANCE)
