@@ -484,6 +484,32 @@ def test_a_second_sack_in_a_fit_rejected_for_its_confidence_is_fitted_too(monkey
     assert not res.bags and [r.check for r in res.rejected] == ["confidence"]
 
 
+def test_a_sack_beside_one_mostly_out_of_view_is_claimed_alone(monkeypatch):
+    """Structured-light pallet scene 38003: a feed sack wholly in view, end to end with one
+    cut by the image border, in one instance; fitted as one sack, only 47% of the points lie
+    on it. Claimed, the rest's fit lies on the cut sack (within 2 cm) but fails ``in_view``
+    (it is mostly out of view): the sack in view is reported, the cut one rejected for that
+    alone. Where the rest's fit fails any other check, nothing is claimed."""
+    import bagreg.app.fitting as fitting
+    from bagreg.app.demo import measure
+    from bagreg.data.scenes import SceneConfig
+
+    scene = render_scene(38003, SceneConfig(kind="sacks", world="pallet"))
+    template = scene.bags[0].template
+    res = locate(_cloud(scene), template, scene.T_base_camera)
+    errs = {e.truth_id: e for e in measure(res, scene)}
+    assert 1 in errs and errs[1].position_mm < 5 and errs[1].rotation_deg < 2
+    cut = scene.T_base_world @ scene.bags[0].T_world_bag
+    assert 0 not in errs
+    assert any(
+        r.check == "in_view" and np.linalg.norm(r.T_frame_bag[:3, 3] - cut[:3, 3]) < 0.02
+        for r in res.rejected
+    )
+    monkeypatch.setattr(fitting, "UNSEEN_CHECKS", frozenset())
+    res = locate(_cloud(scene), template, scene.T_base_camera)
+    assert 1 not in {e.truth_id for e in measure(res, scene)}
+
+
 def test_no_second_bag_is_claimed_over_the_first(monkeypatch):
     """Plane scene 1033: two second-layer sacks 14 cm apart on a bottom one. Their fit as one
     (45 mm off) is rejected for its confidence; refitted on its inliers (35 mm off) and with

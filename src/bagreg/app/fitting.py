@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from bagreg.app.checks import DepthIndex, first_failure, measure
+from bagreg.app.checks import CHECKS, DepthIndex, Measures, first_failure, measure
 from bagreg.app.config import CLEAR_FIT, COARSE_POINTS, FIT_POINTS, SACK_FIT_POINTS, LocateConfig
 from bagreg.app.instances import initial_poses, plane_coords, split_touching
 from bagreg.app.results import Candidate, Rejected
@@ -190,16 +190,13 @@ def final_pose(ctx: FitContext, part: Part) -> FinalPose:
 MAX_CLAIM_OVERLAP = 0.2
 
 
-def _overlap(ctx: FitContext, a: Candidate, b: Candidate) -> float:
-    """The fraction of the smaller of two fitted bags' footprints (the template at each pose,
-    on the support plane) that lies within the other's."""
+def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
+    """The fraction of the smaller of two fitted bags' footprints (the template at each pose
+    ``T_camera_bag``, on the support plane) that lies within the other's."""
     from scipy.spatial import cKDTree
 
     tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
-    feet = [
-        plane_coords(tmpl @ c.T_camera_bag[:3, :3].T + c.T_camera_bag[:3, 3], normal)
-        for c in (a, b)
-    ]
+    feet = [plane_coords(tmpl @ T[:3, :3].T + T[:3, 3], normal) for T in (a, b)]
     reach = 2.0 * np.sqrt(ctx.footprint / len(tmpl))  # twice the template's point spacing
     shared = [
         float((cKDTree(feet[1 - k]).query(feet[k], distance_upper_bound=reach)[0] <= reach).mean())
@@ -217,10 +214,9 @@ class Fitted(NamedTuple):
     result: Candidate | Rejected
 
 
-def final_fit(ctx: FitContext, part: Part) -> Fitted:
-    """The final fit of one bag and its checks: a candidate, or why not (``checks``)."""
-    pose = final_pose(ctx, part)
-    m = measure(
+def _measures(ctx: FitContext, part: Part, pose: FinalPose) -> Measures:
+    """What the checks judge the final fit ``pose`` of ``part`` by."""
+    return measure(
         part.obs,
         pose.T_bag_camera,
         ctx.template.points,
@@ -230,6 +226,12 @@ def final_fit(ctx: FitContext, part: Part) -> Fitted:
         ctx.depth_index,
         ctx.cfg.inlier_distance,
     )
+
+
+def final_fit(ctx: FitContext, part: Part) -> Fitted:
+    """The final fit of one bag and its checks: a candidate, or why not (``checks``)."""
+    pose = final_pose(ctx, part)
+    m = _measures(ctx, part, pose)
     T_camera_bag = inverse(pose.T_bag_camera)
     failure = first_failure(m, ctx.cfg)
     if failure is not None:
@@ -251,16 +253,25 @@ def final_fit(ctx: FitContext, part: Part) -> Fitted:
     return Fitted(part, pose, candidate)
 
 
-def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate] | None:
+#: ``claim``: the checks that a fit of the rest of a fit's points may fail and still explain
+#: them: a bag mostly out of the camera's view, not seen enough to report
+UNSEEN_CHECKS = frozenset({"in_view", "coverage"})
+
+
+def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate | Rejected] | None:
     """Two bags in place of a fit rejected for its confidence alone, where its points hold
     a second bag: the fit refitted on the points that lie on it (its inliers), and a fit of
-    the rest from its own coarse fit. Both must pass every check, and together explain at
-    least ``min_confidence`` of the points; each reports that joint fraction as its
-    confidence. ``None`` otherwise.
+    the rest from its own coarse fit. The first must pass every check; the second too, or
+    fail only ``UNSEEN_CHECKS`` (it is then reported rejected: a bag mostly out of view);
+    together they must explain at least ``min_confidence`` of the points, and each bag
+    reported reports that joint fraction as its confidence. ``None`` otherwise.
 
     Two sacks side by side, one cut by the image border, make an instance of less than
     ``split_ratio`` footprints, which is not split: the sack wholly in view is fitted right
-    (1-2 mm) but only half the instance's points lie on it."""
+    (1-2 mm) but only half the instance's points lie on it. (Where the one cut by the border
+    was mostly out of view, its fit failed ``in_view`` and the sack wholly in view was lost
+    with it until session 30: used sack scene 38003, a feed sack fitted 2 mm off, both
+    sensors.)"""
     part, pose = fitted.part, fitted.pose
     T = pose.T_bag_camera
     d, _ = pose.shape_tree.query(part.obs @ T[:3, :3].T + T[:3, 3])
@@ -272,10 +283,21 @@ def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate] | None
         return None
     rest = part.obs[~on]
     T_rest = coarse_fit(ctx, BagJob(rest, rest, 1000 + part.instance))
-    other = final_fit(ctx, Part(part.instance, rest, T_rest)).result
-    if not isinstance(other, Candidate):
-        return None
+    other_fit = final_fit(ctx, Part(part.instance, rest, T_rest))
+    other = other_fit.result
+    if isinstance(other, Candidate):
+        T_other = other.T_camera_bag
+    else:  # every check it fails one of a bag mostly out of view
+        m = _measures(ctx, other_fit.part, other_fit.pose)
+        failed = {f.check for f in (check(m, ctx.cfg) for check in CHECKS) if f is not None}
+        if not failed <= UNSEEN_CHECKS or other.T_frame_bag is None:
+            return None
+        T_other = other.T_frame_bag  # (the camera frame, until locate reports it)
     joint = float(own.confidence * on.sum() + other.confidence * len(rest)) / len(part.obs)
-    if joint < ctx.cfg.min_confidence or _overlap(ctx, own, other) > MAX_CLAIM_OVERLAP:
+    if joint < ctx.cfg.min_confidence:
         return None
+    if _overlap(ctx, own.T_camera_bag, T_other) > MAX_CLAIM_OVERLAP:
+        return None
+    if isinstance(other, Rejected):
+        return own._replace(confidence=joint), other
     return own._replace(confidence=joint), other._replace(confidence=joint)
