@@ -455,6 +455,11 @@ def test_sacks_pressed_together_without_a_seam_are_split_when_one_fit_fails(monk
     assert [e.truth_id for e in errs] == [1]
     assert errs[0].position_mm < 10 and errs[0].rotation_deg < 3
     monkeypatch.setattr(loc, "_area_ratio", lambda ctx, i: 0.0)  # no second chance
+    # the fit as one sack is claimed then (``fitting.claim``: the rest, mostly out of view,
+    # fails only ``in_view``): the same sack, from its inliers
+    again = measure(locate(_cloud(scene), template, scene.T_base_camera), scene)
+    assert [e.truth_id for e in again] == [1] and again[0].position_mm < 10
+    monkeypatch.setattr(loc, "claim", lambda ctx, fitted: None)  # nor that
     assert not locate(_cloud(scene), template, scene.T_base_camera).bags
 
 
