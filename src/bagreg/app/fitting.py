@@ -206,17 +206,19 @@ def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
 
 
 class Fitted(NamedTuple):
-    """One bag's final fit and its checks: the part fitted, its pose, and the candidate or
-    why not."""
+    """One bag's final fit and its checks: the part fitted, its pose, the candidate or why
+    not, and what the checks judged it by."""
 
     part: Part
     pose: FinalPose
     result: Candidate | Rejected
+    measures: Measures
 
 
-def _measures(ctx: FitContext, part: Part, pose: FinalPose) -> Measures:
-    """What the checks judge the final fit ``pose`` of ``part`` by."""
-    return measure(
+def final_fit(ctx: FitContext, part: Part) -> Fitted:
+    """The final fit of one bag and its checks: a candidate, or why not (``checks``)."""
+    pose = final_pose(ctx, part)
+    m = measure(
         part.obs,
         pose.T_bag_camera,
         ctx.template.points,
@@ -226,19 +228,13 @@ def _measures(ctx: FitContext, part: Part, pose: FinalPose) -> Measures:
         ctx.depth_index,
         ctx.cfg.inlier_distance,
     )
-
-
-def final_fit(ctx: FitContext, part: Part) -> Fitted:
-    """The final fit of one bag and its checks: a candidate, or why not (``checks``)."""
-    pose = final_pose(ctx, part)
-    m = _measures(ctx, part, pose)
     T_camera_bag = inverse(pose.T_bag_camera)
     failure = first_failure(m, ctx.cfg)
     if failure is not None:
         rejected = Rejected(
             part.instance, len(part.obs), m.confidence, failure.reason, failure.check, T_camera_bag
         )
-        return Fitted(part, pose, rejected)
+        return Fitted(part, pose, rejected, m)
     candidate = Candidate(
         part.instance,
         T_camera_bag,
@@ -250,7 +246,7 @@ def final_fit(ctx: FitContext, part: Part) -> Fitted:
         m.free_space,
         m.in_view,
     )
-    return Fitted(part, pose, candidate)
+    return Fitted(part, pose, candidate, m)
 
 
 #: ``claim``: the checks that a fit of the rest of a fit's points may fail and still explain
@@ -288,11 +284,11 @@ def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate | Rejec
     if isinstance(other, Candidate):
         T_other = other.T_camera_bag
     else:  # every check it fails one of a bag mostly out of view
-        m = _measures(ctx, other_fit.part, other_fit.pose)
+        m = other_fit.measures
         failed = {f.check for f in (check(m, ctx.cfg) for check in CHECKS) if f is not None}
-        if not failed <= UNSEEN_CHECKS or other.T_frame_bag is None:
+        if not failed <= UNSEEN_CHECKS:
             return None
-        T_other = other.T_frame_bag  # (the camera frame, until locate reports it)
+        T_other = other.T_frame_bag  # (final_fit's: the camera frame, until locate reports it)
     joint = float(own.confidence * on.sum() + other.confidence * len(rest)) / len(part.obs)
     if joint < ctx.cfg.min_confidence:
         return None

@@ -321,6 +321,9 @@ def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, 
         lo = np.floor(h.min() / PLANE_DISTANCE)
         return h, lo, np.bincount(np.floor(h / PLANE_DISTANCE - lo).astype(np.int64))
 
+    def centre_of(p: int) -> float:  # bin p's height over the dominant plane
+        return float((lo + p + 0.5) * PLANE_DISTANCE)
+
     dom = segment_plane(sub, PLANE_DISTANCE, 300, seed, score_points=4000)
     h, lo, counts = along(dom)
     probe = sub[::4]  # what the layering is judged on
@@ -329,26 +332,25 @@ def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, 
         layering = _layering(probe @ dom.normal)
         best = None
         for p in peaks_of(counts):
-            band = sub[np.abs(h - (lo + p + 0.5) * PLANE_DISTANCE) <= PLANE_DISTANCE]
+            band = sub[np.abs(h - centre_of(p)) <= PLANE_DISTANCE]
             if len(band) < 3:
                 continue
             centre = band.mean(axis=0)
-            d = band - centre
-            n = np.linalg.eigh(d.T @ d)[1][:, 0]  # the band's plane (its scatter's least axis)
+            spread = band - centre
+            # the band's plane: its scatter's least axis (a 3 x 3 eigenproblem, not the SVD)
+            n = np.linalg.eigh(spread.T @ spread)[1][:, 0]
             got = _layering(probe @ n)
             if got > need * layering and (best is None or got > best[0]):
                 best = (got, n, centre)
         if best is None:
             break
         _, n, centre = best
-        n, d = (n, -float(n @ centre)) if n @ centre < 0 else (-n, float(n @ centre))
-        inliers = np.abs(sub @ n + d) <= PLANE_DISTANCE
-        dom = PlaneFit(n, d, inliers, float(inliers.mean()))
+        n = n if n @ centre < 0 else -n  # toward the camera: n . p + offset = 0, offset > 0
+        offset = -float(n @ centre)
+        inliers = np.abs(sub @ n + offset) <= PLANE_DISTANCE
+        dom = PlaneFit(n, offset, inliers, float(inliers.mean()))
         h, lo, counts = along(dom)
         need = 1.0  # once off, on to the sharpest
-
-    def centre_of(p: int) -> float:
-        return float((lo + p + 0.5) * PLANE_DISTANCE)
 
     # a plane's points spread over +-NOISE_PLANES sigma of the camera's noise (the spread of
     # the flattest plane in view; the dominant plane may be a layer of sacks' crowns): at a
