@@ -438,6 +438,38 @@ def test_a_carton_outlined_all_round_keeps_its_size_against_one_whose_end_is_out
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize(
+    "seed, truth",
+    [
+        (40051, 2),  # a 0.35 x 0.25 carton 69% in view, seen on an end and a side
+        (39021, 3),  # a whole 0.25 x 0.18 carton, its end by the frame's border
+    ],
+)
+def test_a_larger_size_over_a_carton_must_show_its_top_beyond_the_smaller(seed, truth):
+    """Two sizes of one height over one carton: the larger footprint, holding the smaller
+    true one, scored better and was reported 15-32 mm off (structured-light carton scenes
+    40051: 0.40 x 0.30 over a 0.35 x 0.25; 39021: 0.30 x 0.20 over a 0.25 x 0.18), its part
+    beyond the smaller out of view or without depth (the shadow and the hidden deck beyond
+    a carton's end by the border). The larger keeps a carton only where it shows its top
+    beyond the smaller; where that lies out of view, neither is reported."""
+    from bagreg.app.templates import parse_templates
+
+    scene, res = _located(seed, "cartons", "structured_light")
+    bag = scene.bags[truth]
+    T = scene.T_base_world @ bag.T_world_bag
+    near = [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.1]
+    name = parse_templates(bag.template)[0].name
+    assert all(b.template == name for b in near)
+    assert all(np.linalg.norm(b.T_frame_bag[:3, 3] - T[:3, 3]) < 0.005 for b in near)
+    # the scene's other cartons in view are found as before
+    others = [
+        b for b in scene.bags if b.id != truth and b.visible_points > 0.7 * b.footprint_pixels
+    ]
+    for b in others:
+        _one_within(scene, res, b, 0.1, 0.01)
+
+
+@pytest.mark.slow
 def test_the_deck_under_the_tops_is_searched_at_each_templates_height():
     """A stereo camera 2.7 m over a mixed pallet whose deck its cartons hide: the floor scores
     for the sack's crown, and the deck is inferred under the 0.15 m cartons' tops; the plane

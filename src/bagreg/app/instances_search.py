@@ -10,6 +10,7 @@ so each carton is reported once, with the template that scores best on it.
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -115,11 +116,16 @@ CUT_IN_VIEW = 0.9
 #: where the best of as many of another template's scores within ``CUT_AMBIGUOUS`` of it on
 #: the same carton, its part in view fits either size and neither is reported
 CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
-#: a cut candidate's outline may be inset at most this (metres): its ends' and sides' insets
-#: cannot be told apart (one end is out of view), and a footprint 2 cm wider than the carton
-#: (0.20 against 0.18 m) has its outline a centimetre further in on both sides. (8 mm lost 2%
-#: of the cut cartons' right fits on seen scenes: structured-light seeds 6000-6059, stereo
-#: 5000-5059; 12 mm 0-0.5%)
+#: a cut candidate's outline may be inset at most this (metres) where a smaller size of its
+#: height is searched: its ends' and sides' insets cannot be told apart (one end is out of
+#: view), and a footprint 2 cm wider than the carton (0.20 against 0.18 m) has its outline a
+#: centimetre further in on both sides. (8 mm lost 2% of the cut cartons' right fits on seen
+#: scenes: structured-light seeds 6000-6059, stereo 5000-5059; 12 mm 0-0.5%.) Where none is,
+#: ``OUTLINE_MAX_INSET``, as for a whole carton: near a stereo camera a cut carton's outline
+#: lies 14-21 mm in (its fattened, rounded edges; used stereo carton scene 40020, a 0.35 x
+#: 0.25 carton 71% in view, inset 14 mm, missed and a 0.40 x 0.30 footprint turned a quarter
+#: reported 79 mm off in its place). Used series 36000-40000, both sensors, cartons and
+#: mixed: 25 more packages found, none lost, no wrong pose more (with ``holds_beyond``)
 CUT_MAX_INSET = 0.012
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
@@ -153,6 +159,13 @@ EXTEND_TOL = 0.01
 #: each side fits a larger carton's outline as well; a 0.25 x 0.18 footprint kept over a
 #: 0.30 x 0.20 carton whose end shows no outline, stereo carton scene 34023)
 EXTEND_KEEP = 2 * OUTLINE_SIZE_TOL + 0.004
+#: a footprint that holds a smaller template's, both at one height on one carton, keeps the
+#: carton only where it shows its own top over what it holds beyond the smaller one (that
+#: grown by ``BEYOND_MARGIN`` metres: a stereo camera fattens a top's edge by up to a
+#: centimetre) on at least ``BEYOND_TOP`` of its cells in view; where those cover less than
+#: ``BEYOND_SEEN`` square metres (the rest beyond the frame's border), the carton's part in
+#: view fits either size and neither is reported
+BEYOND_MARGIN, BEYOND_TOP, BEYOND_SEEN = 0.01, 0.3, 2e-4
 
 
 def overlapping(
@@ -503,6 +516,20 @@ def outline_points(
     )
 
 
+def cut_inset_bound(fp: Footprint, footprints: Sequence[Footprint]) -> float:
+    """How far a cut carton's outline may lie inside footprint ``fp``: ``CUT_MAX_INSET``
+    where a smaller size of its height is among ``footprints`` (the bound tells that one's
+    carton from ``fp`` over it), else ``OUTLINE_MAX_INSET``, as for a whole one."""
+    sides = sorted((fp.length, fp.width))
+    for o in footprints:
+        other = sorted((o.length, o.width))
+        if abs(o.height - fp.height) > HEIGHT_APART or other == sides:
+            continue
+        if other[0] <= sides[0] and other[1] <= sides[1]:
+            return CUT_MAX_INSET
+    return OUTLINE_MAX_INSET
+
+
 def fit_outline(
     cand: Candidate,
     fp: Footprint,
@@ -511,6 +538,7 @@ def fit_outline(
     band: float,
     view: np.ndarray | None = None,
     cut: bool = False,
+    cut_max_inset: float = CUT_MAX_INSET,
 ) -> Candidate | None:
     """``cand`` moved and turned so that its footprint, inset on its ends and on its sides
     (the rounded top edges), fits its top's outline (``outline_points``): least squares over
@@ -529,10 +557,11 @@ def fit_outline(
     round; a carton 5 cm shorter is not).
 
     ``cut``: the carton is cut by the frame's border (``view``: the cells in view, whose
-    border is no outline). Its centre then rests on its outline alone, so ``None`` where
-    fewer than three sides are seen: a corner's two sides say nothing of its size, nor
-    where it is along a side they do not show; nor where the fit turns it past ``REFINE_YAW``
-    (its start was a wrong yaw the part in view could not rule out).
+    border is no outline), its outline inset at most ``cut_max_inset`` (``CUT_MAX_INSET``
+    where a smaller size of its height is searched). Its centre rests on its outline alone,
+    so ``None`` where fewer than three sides are seen: a corner's two sides say nothing of
+    its size, nor where it is along a side they do not show; nor where the fit turns it past
+    ``REFINE_YAW`` (its start was a wrong yaw the part in view could not rule out).
 
     Where the insets differ, the fit is made once more on the outline where it faces depth
     (``outline_points(facing_depth=True)``): a dark label that returns no depth and runs up
@@ -544,10 +573,11 @@ def fit_outline(
     RealSense-class camera an occlusion shadow beside a carton is 3-7 mm wide) would lose
     that end on it. (Asking all four sides of the second fit lost scene 27058's carton: its
     label covers the end.)"""
-    fitted = _fit_outline(outline_points(cand, fp, hm, dips, band, view), cand, fp, hm, view, cut)
+    q = outline_points(cand, fp, hm, dips, band, view)
+    fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset)
     if fitted is _SIZE:
         q = outline_points(cand, fp, hm, dips, band, view, facing_depth=True)
-        fitted = _fit_outline(q, cand, fp, hm, view, cut)
+        fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset)
         if fitted is cand:  # too few points facing depth: no fit of its outline
             fitted = _SIZE
     return None if fitted is _SIZE else fitted
@@ -564,6 +594,7 @@ def _fit_outline(
     hm: HeightMap,
     view: np.ndarray | None,
     cut: bool,
+    cut_max_inset: float,
 ) -> Candidate | object | None:
     """``fit_outline`` on the outline points ``q``; ``_SIZE`` where the insets differ."""
     unfit = None if cut else cand
@@ -586,7 +617,7 @@ def _fit_outline(
         return _SIZE
     if not ((p[3:] >= -OUTLINE_REACH) & (p[3:] <= OUTLINE_MAX_INSET)).all():
         return None
-    if cut and p[3:].max() > CUT_MAX_INSET:  # a larger size's footprint, its far end unseen
+    if cut and p[3:].max() > cut_max_inset:  # a larger size's footprint, its far end unseen
         return None
     fitted = cand._replace(x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
     if cut:  # every side in view has its outline along it
@@ -773,6 +804,7 @@ def search(
     regions: dict[tuple[int, int], Regions] = {}  # the top masks' connected regions
     band = max(OWN_BAND, NOISE_BAND * noise / np.sqrt(max(_points_per_cell(pts, hm), 1.0)))
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
+    cut_insets = [cut_inset_bound(fp, footprints) for fp in footprints]
     # the dips and the cells of the cartons found so far: a found carton's top is no other's
     # (its side is then an edge for its neighbour where the gap between them is blurred);
     # the top masks hold no dip, so on them ``blocked`` is the claimed cells
@@ -807,7 +839,7 @@ def search(
         c = refine(
             start, fp, hm, grad, tops[t, k][1], regions[t, k], cut, blocked if found else None
         )
-        fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut)
+        fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut, cut_insets[t])
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             return None
 
@@ -919,6 +951,30 @@ def search(
 
         return inside(a, b) or inside(b, a)
 
+    def holds_beyond(big: Candidate, small: Candidate) -> bool | None:
+        """Where footprint ``big`` holds ``small``'s (its sides no shorter, one longer; their
+        templates' heights within ``HEIGHT_APART``) and both lie on one carton, whether
+        ``big`` shows its own top beyond ``small`` (``BEYOND_TOP``); ``None`` where too little
+        of that lies in view to tell (``BEYOND_SEEN``); ``True`` where the two are not so."""
+        fb, fs = footprints[big.template], footprints[small.template]
+        if abs(fb.height - fs.height) > HEIGHT_APART:
+            return True
+        (bw, bl), (sw, sl) = sorted((fb.length, fb.width)), sorted((fs.length, fs.width))
+        if sl > bl or sw > bw or (sl, sw) == (bl, bw):
+            return True
+        w = window(hm, big.x, big.y, np.hypot(fb.length, fb.width) / 2 + hm.cell)
+        beyond = big.contains(w.xy, fb) & ~small.contains(w.xy, fs, BEYOND_MARGIN)
+        if not beyond.any():
+            return True
+        seen = views.get((big.template, big.layer))
+        in_view = beyond if seen is None else beyond & seen[w.index].ravel()
+        if in_view.sum() * hm.cell**2 < BEYOND_SEEN:
+            return None
+        with np.errstate(invalid="ignore"):
+            top = np.abs(hm.height[w.index].ravel() - big.top_height(w.xy)) <= band
+        top &= ~blocked[w.index].ravel()
+        return bool(top[in_view].mean() >= BEYOND_TOP)
+
     def outlined_whole(r: Candidate) -> bool:
         """Whether whole carton ``r`` shows its outline along all four sides: it lies in view
         all round, and a cut footprint of another size over it, running past one of its sides
@@ -1020,8 +1076,15 @@ def search(
                 cut = c_cut or cut_by_view(r, footprints[r.template], view)
                 if cut and not nearer_height(r, c) and not nearer_height(c, r):
                     ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
-                if takes(r, c, c_cut):
-                    c = r
+                win, lose = (r, c) if takes(r, c, c_cut) else (c, r)
+                # where either is cut, the larger of two footprints of one height wins only
+                # where it shows its top beyond the smaller (a 0.40 x 0.30 footprint kept
+                # over a 0.35 x 0.25 carton 69% in view, the larger's extra beyond the
+                # frame's border or in the shadow beyond the carton's end: structured-light
+                # carton scene 40051); a whole carton's outline tells their sizes apart
+                holds = holds_beyond(win, lose) if cut else True
+                ambiguous |= holds is None
+                c = win if holds else lose
             if not c_cut and not ambiguous:  # half of a larger template's top?
                 for r in extensions(c):
                     if r is not None and same_carton(r, c) and not clashes(r) and better(r, c):
