@@ -437,6 +437,30 @@ def test_a_carton_outlined_all_round_keeps_its_size_against_one_whose_end_is_out
     _one_within(scene, res, scene.bags[7], 0.1, 0.005)
 
 
+def test_a_cut_cartons_inset_bound_holds_only_beside_a_smaller_size_of_its_height():
+    from bagreg.app.footprints import Footprint
+    from bagreg.app.instances_search import CUT_MAX_INSET, OUTLINE_MAX_INSET, cut_inset_bound
+
+    big, small = Footprint(0.30, 0.20, 0.15), Footprint(0.25, 0.18, 0.15)
+    assert cut_inset_bound(big, [big, small]) == CUT_MAX_INSET
+    assert cut_inset_bound(Footprint(0.20, 0.30, 0.15), [small]) == CUT_MAX_INSET  # turned
+    assert cut_inset_bound(small, [big, small]) == OUTLINE_MAX_INSET  # none smaller
+    assert cut_inset_bound(big, [big, Footprint(0.25, 0.18, 0.25)]) == OUTLINE_MAX_INSET
+    assert cut_inset_bound(big, [big, Footprint(0.25, 0.22, 0.15)]) == OUTLINE_MAX_INSET
+    assert cut_inset_bound(big, [big]) == OUTLINE_MAX_INSET
+
+
+@pytest.mark.slow
+def test_a_cut_carton_near_a_stereo_camera_is_fitted_on_its_outline_well_inside():
+    """A 0.35 x 0.25 carton 71% in view, 1.07 m from a stereo camera, its outline 14 mm in
+    (fattened, rounded edges): dropped by the cut carton's 12 mm bound, which tells a
+    smaller size's carton from a larger footprint, though no smaller size was searched; a
+    0.40 x 0.30 footprint turned a quarter was reported 79 mm off in its place (stereo
+    carton scene 40020)."""
+    scene, res = _located(40020, "cartons", "stereo")
+    _one_within(scene, res, scene.bags[4], 0.1, 0.01)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "seed, truth",
