@@ -125,7 +125,7 @@ CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
 #: lies 14-21 mm in (its fattened, rounded edges; used stereo carton scene 40020, a 0.35 x
 #: 0.25 carton 71% in view, inset 14 mm, missed and a 0.40 x 0.30 footprint turned a quarter
 #: reported 79 mm off in its place). Used series 36000-40000, both sensors, cartons and
-#: mixed: 25 more packages found, none lost, no wrong pose more (with ``holds_beyond``)
+#: mixed: 25 more packages found, none lost, 3 confidently wrong fewer (with ``holds_beyond``)
 CUT_MAX_INSET = 0.012
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
@@ -516,17 +516,21 @@ def outline_points(
     )
 
 
+def holds_size(big: Footprint, small: Footprint) -> bool:
+    """Whether footprint ``big`` is a larger size of ``small``'s height: each of its sides
+    no shorter than ``small``'s (either way round), one longer, their heights within
+    ``HEIGHT_APART``."""
+    (bw, bl), (sw, sl) = sorted((big.length, big.width)), sorted((small.length, small.width))
+    same_height = abs(big.height - small.height) <= HEIGHT_APART
+    return same_height and bl >= sl and bw >= sw and (bl, bw) != (sl, sw)
+
+
 def cut_inset_bound(fp: Footprint, footprints: Sequence[Footprint]) -> float:
     """How far a cut carton's outline may lie inside footprint ``fp``: ``CUT_MAX_INSET``
     where a smaller size of its height is among ``footprints`` (the bound tells that one's
     carton from ``fp`` over it), else ``OUTLINE_MAX_INSET``, as for a whole one."""
-    sides = sorted((fp.length, fp.width))
-    for o in footprints:
-        other = sorted((o.length, o.width))
-        if abs(o.height - fp.height) > HEIGHT_APART or other == sides:
-            continue
-        if other[0] <= sides[0] and other[1] <= sides[1]:
-            return CUT_MAX_INSET
+    if any(holds_size(fp, o) for o in footprints):
+        return CUT_MAX_INSET
     return OUTLINE_MAX_INSET
 
 
@@ -952,15 +956,12 @@ def search(
         return inside(a, b) or inside(b, a)
 
     def holds_beyond(big: Candidate, small: Candidate) -> bool | None:
-        """Where footprint ``big`` holds ``small``'s (its sides no shorter, one longer; their
-        templates' heights within ``HEIGHT_APART``) and both lie on one carton, whether
-        ``big`` shows its own top beyond ``small`` (``BEYOND_TOP``); ``None`` where too little
-        of that lies in view to tell (``BEYOND_SEEN``); ``True`` where the two are not so."""
+        """Where ``big``'s template is a larger size of ``small``'s (``holds_size``) and both
+        lie on one carton, whether ``big`` shows its own top beyond ``small``
+        (``BEYOND_TOP``); ``None`` where too little of that lies in view to tell
+        (``BEYOND_SEEN``); ``True`` where the two are not so."""
         fb, fs = footprints[big.template], footprints[small.template]
-        if abs(fb.height - fs.height) > HEIGHT_APART:
-            return True
-        (bw, bl), (sw, sl) = sorted((fb.length, fb.width)), sorted((fs.length, fs.width))
-        if sl > bl or sw > bw or (sl, sw) == (bl, bw):
+        if not holds_size(fb, fs):
             return True
         w = window(hm, big.x, big.y, np.hypot(fb.length, fb.width) / 2 + hm.cell)
         beyond = big.contains(w.xy, fb) & ~small.contains(w.xy, fs, BEYOND_MARGIN)
