@@ -515,6 +515,47 @@ def test_a_sack_beside_one_mostly_out_of_view_is_claimed_alone(monkeypatch):
     assert 1 not in {e.truth_id for e in measure(res, scene)}
 
 
+def test_points_too_thin_to_be_a_bag_hold_none():
+    from types import SimpleNamespace
+
+    from bagreg.app.fitting import holds_no_bag
+
+    ctx = SimpleNamespace(
+        segmentation=SimpleNamespace(plane=SimpleNamespace(normal=np.array([0.0, 0.0, -1.0]))),
+        footprint=0.65 * 0.42,
+    )
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0, 1, 4000)
+    # films round a load seen edge-on: four lines 1.3 x 1.1 m, 1 cm thick, up to 15 cm high
+    x = np.concatenate([s[:1000] * 1.3, s[1000:2000] * 1.3, np.zeros(1000), np.full(1000, 1.3)])
+    y = np.concatenate([np.zeros(1000), np.full(1000, 1.1), s[2000:3000] * 1.1, s[3000:] * 1.1])
+    film = np.column_stack([x, y, 2.0 + rng.uniform(0, 0.15, 4000)])
+    film[:, :2] += rng.normal(0, 0.003, (4000, 2))
+    assert holds_no_bag(ctx, film)
+    # a sack's part 15 x 30 cm
+    part = np.column_stack(
+        [rng.uniform(0, 0.15, 3000), rng.uniform(0, 0.3, 3000), np.full(3000, 2.0)]
+    )
+    assert not holds_no_bag(ctx, part)
+    assert not holds_no_bag(ctx, np.concatenate([film, part]))
+
+
+@pytest.mark.slow
+def test_a_sack_joined_to_the_stretch_wrap_round_its_load_is_claimed_alone():
+    """Stereo mixed pallet scene 40048: a salt sack at the load's edge, its instance joined to
+    the stretch wrap's four films round the load (42% of its points), fitted 3 mm off and
+    rejected for its confidence (0.58); the rest, films seen edge-on, holds no bag
+    (``fitting.holds_no_bag``), and the sack is reported alone."""
+    from bagreg.app.demo import measure
+    from bagreg.data.scenes import SceneConfig
+
+    scene = render_scene(40048, SceneConfig(kind="mixed", world="pallet"), sensor="stereo")
+    sack = scene.bags[0]
+    res = locate(_cloud(scene), sack.template, scene.T_base_camera)
+    errs = {e.truth_id: e for e in measure(res, scene._replace(bags=[sack]))}
+    assert 0 in errs and errs[0].position_mm < 5 and errs[0].rotation_deg < 2
+
+
 def test_no_second_bag_is_claimed_over_the_first(monkeypatch):
     """Plane scene 1033: two second-layer sacks 14 cm apart on a bottom one. Their fit as one
     (45 mm off) is rejected for its confidence; refitted on its inliers (35 mm off) and with

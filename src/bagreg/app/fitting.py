@@ -252,9 +252,47 @@ def final_fit(ctx: FitContext, part: Part) -> Fitted:
 #: ``claim``: the checks that a fit of the rest of a fit's points may fail and still explain
 #: them: a bag mostly out of the camera's view, not seen enough to report
 UNSEEN_CHECKS = frozenset({"in_view", "coverage"})
+#: ... and the rest holds no bag where, on the support plane in ``NO_BAG_CELL`` cells, less
+#: than ``NO_BAG_AREA`` of a template's footprint is left of it once eroded by
+#: ``NO_BAG_EROSION`` cells (what is narrower than ~5 cm: stretch wrap round the load, seen
+#: edge-on, joined to the sack beside it; used stereo mixed scene 40048, the sack fitted
+#: 3 mm off at confidence 0.58, 42% of its instance's points the four films round the pallet)
+NO_BAG_CELL, NO_BAG_EROSION, NO_BAG_AREA = 0.01, 2, 0.1
+#: ... and where at least ``FAR_SHARE`` of it lies more than ``FAR_REACH`` metres beyond the
+#: claimed bag's footprint: films round the load run far from the bag, while the strips a fit
+#: straddling two bags leaves of them lie beside it (plane scene 1033: none beyond 20 cm;
+#: the wrap of used stereo mixed scenes 36037, 37025, 37044, 40048: 16-40%)
+FAR_SHARE, FAR_REACH = 0.1, 0.2
 
 
-def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate | Rejected] | None:
+def holds_no_bag(ctx: FitContext, points: np.ndarray) -> bool:
+    """Whether camera-frame ``points`` ``(N, 3)`` are too thin on the support plane to be
+    any part of a bag seen enough to matter (``NO_BAG_AREA``): films and walls."""
+    from scipy import ndimage
+
+    xy = plane_coords(points, ctx.segmentation.plane.normal)
+    ij = np.floor((xy - xy.min(axis=0)) / NO_BAG_CELL).astype(np.int64)
+    occupied = np.zeros(tuple(ij.max(axis=0) + 1), dtype=bool)
+    occupied[ij[:, 0], ij[:, 1]] = True
+    core = ndimage.binary_erosion(occupied, iterations=NO_BAG_EROSION)
+    return float(core.sum()) * NO_BAG_CELL**2 < NO_BAG_AREA * ctx.footprint
+
+
+def reaches_far(ctx: FitContext, T_camera_bag: np.ndarray, points: np.ndarray) -> bool:
+    """Whether ``FAR_SHARE`` of camera-frame ``points`` lie more than ``FAR_REACH`` beyond
+    the footprint of the template at ``T_camera_bag``, on the support plane."""
+    from scipy.spatial import cKDTree
+
+    normal = ctx.segmentation.plane.normal
+    R, t = T_camera_bag[:3, :3], T_camera_bag[:3, 3]
+    foot = plane_coords(ctx.template.points @ R.T + t, normal)
+    d, _ = cKDTree(foot).query(plane_coords(points, normal))
+    return bool((d > FAR_REACH).mean() >= FAR_SHARE)
+
+
+def claim(
+    ctx: FitContext, fitted: Fitted
+) -> tuple[Candidate] | tuple[Candidate, Candidate | Rejected] | None:
     """Two bags in place of a fit rejected for its confidence alone, where its points hold
     a second bag: the fit refitted on the points that lie on it (its inliers), and a fit of
     the rest from its own coarse fit. The first must pass every check; the second too, or
@@ -278,6 +316,8 @@ def claim(ctx: FitContext, fitted: Fitted) -> tuple[Candidate, Candidate | Rejec
     if not isinstance(own, Candidate):
         return None
     rest = part.obs[~on]
+    if holds_no_bag(ctx, rest) and reaches_far(ctx, own.T_camera_bag, rest):
+        return (own,)  # films round the load joined to the bag: it alone
     T_rest = coarse_fit(ctx, BagJob(rest, rest, 1000 + part.instance))
     other_fit = final_fit(ctx, Part(part.instance, rest, T_rest))
     other = other_fit.result
