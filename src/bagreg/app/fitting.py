@@ -19,7 +19,7 @@ import numpy as np
 
 from bagreg.app.checks import CHECKS, DepthIndex, Measures, first_failure, measure
 from bagreg.app.config import CLEAR_FIT, COARSE_POINTS, FIT_POINTS, SACK_FIT_POINTS, LocateConfig
-from bagreg.app.instances import initial_poses, plane_coords, split_touching
+from bagreg.app.instances import footprint_area, initial_poses, plane_coords, split_touching
 from bagreg.app.results import Candidate, Rejected
 from bagreg.app.sack_fit import fit_sack
 from bagreg.data.bags import SackShape
@@ -252,11 +252,13 @@ def final_fit(ctx: FitContext, part: Part) -> Fitted:
 #: ``claim``: the checks that a fit of the rest of a fit's points may fail and still explain
 #: them: a bag mostly out of the camera's view, not seen enough to report
 UNSEEN_CHECKS = frozenset({"in_view", "coverage"})
-#: ... and the rest holds no bag where, on the support plane in ``NO_BAG_CELL`` cells, less
-#: than ``NO_BAG_AREA`` of a template's footprint is left of it once eroded by
-#: ``NO_BAG_EROSION`` cells (what is narrower than ~5 cm: stretch wrap round the load, seen
-#: edge-on, joined to the sack beside it; used stereo mixed scene 40048, the sack fitted
-#: 3 mm off at confidence 0.58, 42% of its instance's points the four films round the pallet)
+#: ... and the rest holds no bag where, on the support plane in cells of ``NO_BAG_CELL``
+#: metres (or twice the points' spacing where wider: ``part.obs`` is a subsample, and cells
+#: with gaps between them erode away), less than ``NO_BAG_AREA`` of a template's footprint is
+#: left of it once eroded by ``NO_BAG_EROSION`` cells (what is narrower than ~5 cm: stretch
+#: wrap round the load, seen edge-on, joined to the sack beside it; used stereo mixed scene
+#: 40048, the sack fitted 3 mm off at confidence 0.58, 42% of its instance's points the four
+#: films round the pallet)
 NO_BAG_CELL, NO_BAG_EROSION, NO_BAG_AREA = 0.01, 2, 0.1
 #: ... and where at least ``FAR_SHARE`` of it lies more than ``FAR_REACH`` metres beyond the
 #: claimed bag's footprint: films round the load run far from the bag, while the strips a fit
@@ -265,17 +267,19 @@ NO_BAG_CELL, NO_BAG_EROSION, NO_BAG_AREA = 0.01, 2, 0.1
 FAR_SHARE, FAR_REACH = 0.1, 0.2
 
 
-def holds_no_bag(ctx: FitContext, points: np.ndarray) -> bool:
+def holds_no_bag(ctx: FitContext, points: np.ndarray, spacing: float = 0.0) -> bool:
     """Whether camera-frame ``points`` ``(N, 3)`` are too thin on the support plane to be
-    any part of a bag seen enough to matter (``NO_BAG_AREA``): films and walls."""
+    any part of a bag seen enough to matter (``NO_BAG_AREA``): films and walls. ``spacing``:
+    the points' typical distance apart on a surface facing the camera (metres)."""
     from scipy import ndimage
 
+    cell = max(NO_BAG_CELL, 2.0 * spacing)
     xy = plane_coords(points, ctx.segmentation.plane.normal)
-    ij = np.floor((xy - xy.min(axis=0)) / NO_BAG_CELL).astype(np.int64)
+    ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
     occupied = np.zeros(tuple(ij.max(axis=0) + 1), dtype=bool)
     occupied[ij[:, 0], ij[:, 1]] = True
     core = ndimage.binary_erosion(occupied, iterations=NO_BAG_EROSION)
-    return float(core.sum()) * NO_BAG_CELL**2 < NO_BAG_AREA * ctx.footprint
+    return float(core.sum()) * cell**2 < NO_BAG_AREA * ctx.footprint
 
 
 def reaches_far(ctx: FitContext, T_camera_bag: np.ndarray, points: np.ndarray) -> bool:
@@ -316,7 +320,10 @@ def claim(
     if not isinstance(own, Candidate):
         return None
     rest = part.obs[~on]
-    if holds_no_bag(ctx, rest) and reaches_far(ctx, own.T_camera_bag, rest):
+    normal = ctx.segmentation.plane.normal
+    # the points' spacing on the bag's top: its inliers over the area they cover
+    spacing = float(np.sqrt(footprint_area(plane_coords(part.obs[on], normal)) / on.sum()))
+    if holds_no_bag(ctx, rest, spacing) and reaches_far(ctx, own.T_camera_bag, rest):
         return (own,)  # films round the load joined to the bag: it alone
     T_rest = coarse_fit(ctx, BagJob(rest, rest, 1000 + part.instance))
     other_fit = final_fit(ctx, Part(part.instance, rest, T_rest))
