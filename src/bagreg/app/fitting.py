@@ -190,14 +190,20 @@ def final_pose(ctx: FitContext, part: Part) -> FinalPose:
 MAX_CLAIM_OVERLAP = 0.2
 
 
+def _feet(ctx: FitContext, T_camera_bag: np.ndarray) -> np.ndarray:
+    """The template's points at pose ``T_camera_bag``, on the support plane ``(M, 2)``."""
+    R, t = T_camera_bag[:3, :3], T_camera_bag[:3, 3]
+    return plane_coords(ctx.template.points @ R.T + t, ctx.segmentation.plane.normal)
+
+
 def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
     """The fraction of the smaller of two fitted bags' footprints (the template at each pose
     ``T_camera_bag``, on the support plane) that lies within the other's."""
     from scipy.spatial import cKDTree
 
-    tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
-    feet = [plane_coords(tmpl @ T[:3, :3].T + T[:3, 3], normal) for T in (a, b)]
-    reach = 2.0 * np.sqrt(ctx.footprint / len(tmpl))  # twice the template's point spacing
+    feet = [_feet(ctx, T) for T in (a, b)]
+    # twice the template's point spacing
+    reach = 2.0 * np.sqrt(ctx.footprint / len(ctx.template.points))
     shared = [
         float((cKDTree(feet[1 - k]).query(feet[k], distance_upper_bound=reach)[0] <= reach).mean())
         for k in (0, 1)
@@ -287,10 +293,9 @@ def reaches_far(ctx: FitContext, T_camera_bag: np.ndarray, points: np.ndarray) -
     the footprint of the template at ``T_camera_bag``, on the support plane."""
     from scipy.spatial import cKDTree
 
-    normal = ctx.segmentation.plane.normal
-    R, t = T_camera_bag[:3, :3], T_camera_bag[:3, 3]
-    foot = plane_coords(ctx.template.points @ R.T + t, normal)
-    d, _ = cKDTree(foot).query(plane_coords(points, normal))
+    d, _ = cKDTree(_feet(ctx, T_camera_bag)).query(
+        plane_coords(points, ctx.segmentation.plane.normal)
+    )
     return bool((d > FAR_REACH).mean() >= FAR_SHARE)
 
 
@@ -302,7 +307,9 @@ def claim(
     the rest from its own coarse fit. The first must pass every check; the second too, or
     fail only ``UNSEEN_CHECKS`` (it is then reported rejected: a bag mostly out of view);
     together they must explain at least ``min_confidence`` of the points, and each bag
-    reported reports that joint fraction as its confidence. ``None`` otherwise.
+    reported reports that joint fraction as its confidence. ``None`` otherwise. The first
+    alone where the rest holds no bag and reaches far beyond it (``holds_no_bag``,
+    ``reaches_far``: stretch wrap round the load joined to a sack at its edge).
 
     Two sacks side by side, one cut by the image border, make an instance of less than
     ``split_ratio`` footprints, which is not split: the sack wholly in view is fitted right
