@@ -541,16 +541,19 @@ def test_points_too_thin_to_be_a_bag_hold_none():
 
 
 @pytest.mark.slow
-def test_a_sack_joined_to_the_stretch_wrap_round_its_load_is_claimed_alone():
-    """Stereo mixed pallet scene 40048: a salt sack at the load's edge, its instance joined to
-    the stretch wrap's four films round the load (42% of its points), fitted 3 mm off and
+@pytest.mark.parametrize("seed, kind", [(40048, "mixed"), (43044, "sacks")])
+def test_a_sack_joined_to_the_stretch_wrap_round_its_load_is_claimed_alone(seed, kind):
+    """Stereo pallet scenes. Mixed 40048: a salt sack at the load's edge, its instance joined
+    to the stretch wrap's four films round the load (42% of its points), fitted 3 mm off and
     rejected for its confidence (0.58); the rest, films seen edge-on, holds no bag
-    (``fitting.holds_no_bag``), and the sack is reported alone."""
+    (``fitting.holds_no_bag``), and the sack is reported alone. Sacks 43044: one rice sack,
+    the wrap round it 5-10 cm from its sides (confidence 0.58 too), lost while the rest had
+    also to reach 20 cm beyond the sack (session 31's ``reaches_far``)."""
     from bagreg.app.demo import measure
     from bagreg.data.scenes import SceneConfig
 
-    scene = render_scene(40048, SceneConfig(kind="mixed", world="pallet"), sensor="stereo")
-    sack = scene.bags[0]
+    scene = render_scene(seed, SceneConfig(kind=kind, world="pallet"), sensor="stereo")
+    sack = next(b for b in scene.bags if not b.template.startswith("box:"))
     res = locate(_cloud(scene), sack.template, scene.T_base_camera)
     errs = {e.truth_id: e for e in measure(res, scene._replace(bags=[sack]))}
     assert 0 in errs and errs[0].position_mm < 5 and errs[0].rotation_deg < 2
@@ -633,6 +636,45 @@ def test_touching_sacks_in_two_rows_are_split_along_their_seams():
         owners = sorted(np.bincount(owner[m], minlength=5).argmax() for m in masks)
         assert owners == list(range(5))
     assert len(split_touching(one, up, 0.0, area, 0.09, 1.5, 0)) == 1  # one sack stays whole
+
+
+@pytest.mark.slow
+def test_far_stereo_sacks_do_not_stand_on_their_own_crowns_plane():
+    """Used stereo sack scene 43027: two sugar sacks 2.85 m under the camera, the deck a
+    lesser peak of the heights (scoring 0.069), the floor a plane scoring 0.017 and the
+    plane of the sacks' crowns, on which nothing stands, 0.002: within a tenth of the
+    floor's, it was chosen as the support, and both sacks were lost. A plane scoring under
+    ``WEAK_PLANES_BELOW`` does not tie with one scoring over it: the floor is chosen, the
+    deck found in its noise (``_deck_in_noise``), and both sacks are found."""
+    from bagreg.app.demo import measure
+
+    scene = render_scene(43027, SceneConfig(kind="sacks", world="pallet"), sensor="stereo")
+    res = locate(_cloud(scene), scene.bags[0].template, scene.T_base_camera)
+    T_world_camera = np.linalg.inv(scene.T_base_world) @ scene.T_base_camera
+    deck_offset = T_world_camera[2, 3]  # the camera's height over the deck (world z = 0)
+    assert res.settings["support_plane"]["offset_camera"] == pytest.approx(deck_offset, abs=0.01)
+    errs = measure(res, scene)
+    assert len(res.bags) == len(scene.bags) == len(errs) == 2
+    assert all(e.position_mm < 10 and e.rotation_deg < 3 for e in errs)
+
+
+@pytest.mark.slow
+def test_the_support_s_direction_is_the_floor_s_not_the_crowns_of_two_large_sacks():
+    """Used stereo sack scene 43029: two sugar sacks fill much of the view 1.27 m under the
+    camera, and RANSAC's plane of most points is their crowns', 2.7 degrees off level; in
+    the stereo noise the floor's direction stacked the points only 1.14 times as sharply,
+    under the 1.5 a switch needed, so the support plane came out 1.9 degrees off, 14-19 mm
+    low under the sacks, which were fitted 11-16 mm off. A plane as bumpy as crowns is left
+    for a flat one's direction that stacks the points as sharply (``LAYERING_MARGIN``)."""
+    from bagreg.app.demo import measure
+
+    scene = render_scene(43029, SceneConfig(kind="sacks", world="pallet"), sensor="stereo")
+    res = locate(_cloud(scene), scene.bags[0].template, scene.T_base_camera)
+    normal = np.array(res.settings["support_plane"]["normal_camera"])
+    up = scene.T_base_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    assert np.degrees(np.arccos(abs(normal @ up))) < 0.3
+    errs = measure(res, scene)
+    assert len(errs) == 2 and all(e.position_mm < 6 and e.rotation_deg < 2 for e in errs)
 
 
 @pytest.mark.slow

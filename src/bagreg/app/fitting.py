@@ -264,13 +264,11 @@ UNSEEN_CHECKS = frozenset({"in_view", "coverage"})
 #: left of it once eroded by ``NO_BAG_EROSION`` cells (what is narrower than ~5 cm: stretch
 #: wrap round the load, seen edge-on, joined to the sack beside it; used stereo mixed scene
 #: 40048, the sack fitted 3 mm off at confidence 0.58, 42% of its instance's points the four
-#: films round the pallet)
+#: films round the pallet; used stereo sack scene 43044, one rice sack and the wrap round it
+#: 5-10 cm from its sides, 0.58). Until session 32 the rest had also to reach 20 cm beyond
+#: the bag, for plane scene 1033, whose wrong fit straddling two sacks left strips read as
+#: thin at 1 cm cells; at twice the spacing they are not (its test holds without it)
 NO_BAG_CELL, NO_BAG_EROSION, NO_BAG_AREA = 0.01, 2, 0.1
-#: ... and where at least ``FAR_SHARE`` of it lies more than ``FAR_REACH`` metres beyond the
-#: claimed bag's footprint: films round the load run far from the bag, while the strips a fit
-#: straddling two bags leaves of them lie beside it (plane scene 1033: none beyond 20 cm;
-#: the wrap of used stereo mixed scenes 36037, 37025, 37044, 40048: 16-40%)
-FAR_SHARE, FAR_REACH = 0.1, 0.2
 
 
 def holds_no_bag(ctx: FitContext, points: np.ndarray, spacing: float = 0.0) -> bool:
@@ -288,17 +286,6 @@ def holds_no_bag(ctx: FitContext, points: np.ndarray, spacing: float = 0.0) -> b
     return float(core.sum()) * cell**2 < NO_BAG_AREA * ctx.footprint
 
 
-def reaches_far(ctx: FitContext, T_camera_bag: np.ndarray, points: np.ndarray) -> bool:
-    """Whether ``FAR_SHARE`` of camera-frame ``points`` lie more than ``FAR_REACH`` beyond
-    the footprint of the template at ``T_camera_bag``, on the support plane."""
-    from scipy.spatial import cKDTree
-
-    d, _ = cKDTree(_feet(ctx, T_camera_bag)).query(
-        plane_coords(points, ctx.segmentation.plane.normal)
-    )
-    return bool((d > FAR_REACH).mean() >= FAR_SHARE)
-
-
 def claim(
     ctx: FitContext, fitted: Fitted
 ) -> tuple[Candidate] | tuple[Candidate, Candidate | Rejected] | None:
@@ -308,8 +295,8 @@ def claim(
     fail only ``UNSEEN_CHECKS`` (it is then reported rejected: a bag mostly out of view);
     together they must explain at least ``min_confidence`` of the points, and each bag
     reported reports that joint fraction as its confidence. ``None`` otherwise. The first
-    alone where the rest holds no bag and reaches far beyond it (``holds_no_bag``,
-    ``reaches_far``: stretch wrap round the load joined to a sack at its edge).
+    alone where the rest holds no bag (``holds_no_bag``: stretch wrap round the load joined
+    to a sack at its edge).
 
     Two sacks side by side, one cut by the image border, make an instance of less than
     ``split_ratio`` footprints, which is not split: the sack wholly in view is fitted right
@@ -330,7 +317,7 @@ def claim(
     normal = ctx.segmentation.plane.normal
     # the points' spacing on the bag's top: its inliers over the area they cover
     spacing = float(np.sqrt(footprint_area(plane_coords(part.obs[on], normal)) / on.sum()))
-    if holds_no_bag(ctx, rest, spacing) and reaches_far(ctx, own.T_camera_bag, rest):
+    if holds_no_bag(ctx, rest, spacing):
         return (own,)  # films round the load joined to the bag: it alone
     T_rest = coarse_fit(ctx, BagJob(rest, rest, 1000 + part.instance))
     other_fit = final_fit(ctx, Part(part.instance, rest, T_rest))

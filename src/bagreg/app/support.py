@@ -32,7 +32,14 @@ PLANE_DISTANCE = 0.01
 #: degree of the deck's): every carton was lost. A plane found along it layered the points
 #: 1.7 times as sharply; three rounds took the direction to 0.1 degrees off the deck's.
 #: (At 1.2 times, 15-22% of the frames of used series 38000 changed direction, by a degree or
-#: less mostly, their results a little better and a little worse.)
+#: less mostly, their results a little better and a little worse.) Where RANSAC's plane is
+#: not flat (``plane_spread`` over ``FLAT_RATIO`` times the plane's found along it, plus
+#: ``FLAT_SLACK``: a layer of sacks' crowns), that plane's normal is switched to as soon as it
+#: stacks the points as sharply: a stereo camera's noise blurs every layer, so no direction
+#: stacks them much more sharply (used stereo sack scene 43029, 1.27 m up, two sugar sacks:
+#: the crowns' plane, 2.7 degrees off, was kept against the floor's at 1.14 times; the
+#: support came out 1.9 degrees off, 14-19 mm low under the sacks, and both were fitted
+#: 11-16 mm off; now 0.03 degrees, and 3 mm off)
 LAYERING_MARGIN, LAYERING_ROUNDS = 1.5, 3
 #: a height bin (metres) holding this fraction of the points or more can be a plane
 MIN_PLANE_FRACTION = 0.01
@@ -328,6 +335,7 @@ def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, 
     h, lo, counts = along(dom)
     probe = sub[::4]  # what the layering is judged on
     need = LAYERING_MARGIN  # the first switch must stack them that much more sharply
+    bumpy: list[float] = []  # RANSAC's plane's spread, where asked: a deck's or crowns'?
     for _ in range(LAYERING_ROUNDS):  # the direction the planes found along it share
         layering = _layering(probe @ dom.normal)
         best = None
@@ -340,8 +348,18 @@ def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, 
             # the band's plane: its scatter's least axis (a 3 x 3 eigenproblem, not the SVD)
             n = np.linalg.eigh(spread.T @ spread)[1][:, 0]
             got = _layering(probe @ n)
-            if got > need * layering and (best is None or got > best[0]):
-                best = (got, n, centre)
+            if best is not None and got <= best[0]:
+                continue
+            if got <= need * layering:
+                # as sharply will do where RANSAC's plane is no flat one and this band's is
+                if need == 1.0 or got <= layering:
+                    continue
+                if not bumpy:
+                    bumpy.append(plane_spread(probe, dom.normal, dom.offset))
+                flat = plane_spread(probe, n, -float(n @ centre))
+                if bumpy[0] <= FLAT_RATIO * flat + FLAT_SLACK:
+                    continue
+            best = (got, n, centre)
         if best is None:
             break
         _, n, centre = best
@@ -590,8 +608,14 @@ def choose_support(
         j = next((k for k, a in enumerate(above) if a >= MIN_PLANE_FRACTION), None)
         if j is None:
             j = int(np.argmin(spread))
-    else:  # planes are nearest the camera first: the first that is nearly as good
-        j = next(k for k, s in enumerate(scores) if s >= TIE_FRACTION * best)
+    else:  # planes are nearest the camera first: the first that is nearly as good, and
+        # where the best scores as a plane with sacks on it, none that scores as one without
+        # (stereo sack scene 43027, 3.15 m up: the crowns' plane, on which nothing stands,
+        # scored 0.002 against the floor's 0.017 and was chosen; its two sacks were lost)
+        bar = TIE_FRACTION * best
+        if best >= WEAK_PLANES_BELOW:
+            bar = max(bar, WEAK_PLANES_BELOW)
+        j = next(k for k, s in enumerate(scores) if s >= bar)
         if low < 1.0:
             j = _under_sides(sub, planes, scores, j, SIDES_REACH * max(heights))
     if not flat_tops and j == len(planes) - 1 and scores[j] >= 0.0:
