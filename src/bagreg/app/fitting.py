@@ -190,20 +190,14 @@ def final_pose(ctx: FitContext, part: Part) -> FinalPose:
 MAX_CLAIM_OVERLAP = 0.2
 
 
-def _feet(ctx: FitContext, T_camera_bag: np.ndarray) -> np.ndarray:
-    """The template's points at pose ``T_camera_bag``, on the support plane ``(M, 2)``."""
-    R, t = T_camera_bag[:3, :3], T_camera_bag[:3, 3]
-    return plane_coords(ctx.template.points @ R.T + t, ctx.segmentation.plane.normal)
-
-
 def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
     """The fraction of the smaller of two fitted bags' footprints (the template at each pose
     ``T_camera_bag``, on the support plane) that lies within the other's."""
     from scipy.spatial import cKDTree
 
-    feet = [_feet(ctx, T) for T in (a, b)]
-    # twice the template's point spacing
-    reach = 2.0 * np.sqrt(ctx.footprint / len(ctx.template.points))
+    tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
+    feet = [plane_coords(tmpl @ T[:3, :3].T + T[:3, 3], normal) for T in (a, b)]
+    reach = 2.0 * np.sqrt(ctx.footprint / len(tmpl))  # twice the template's point spacing
     shared = [
         float((cKDTree(feet[1 - k]).query(feet[k], distance_upper_bound=reach)[0] <= reach).mean())
         for k in (0, 1)

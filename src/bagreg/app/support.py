@@ -39,7 +39,7 @@ PLANE_DISTANCE = 0.01
 #: stacks them much more sharply (used stereo sack scene 43029, 1.27 m up, two sugar sacks:
 #: the crowns' plane, 2.7 degrees off, was kept against the floor's at 1.14 times; the
 #: support came out 1.9 degrees off, 14-19 mm low under the sacks, and both were fitted
-#: 11-16 mm off; now 0.03 degrees, and 3 mm off)
+#: 11-16 mm off; now the direction is 0.03 degrees off, the support 0.13, the sacks 3 mm)
 LAYERING_MARGIN, LAYERING_ROUNDS = 1.5, 3
 #: a height bin (metres) holding this fraction of the points or more can be a plane
 MIN_PLANE_FRACTION = 0.01
@@ -335,7 +335,7 @@ def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, 
     h, lo, counts = along(dom)
     probe = sub[::4]  # what the layering is judged on
     need = LAYERING_MARGIN  # the first switch must stack them that much more sharply
-    bumpy: list[float] = []  # RANSAC's plane's spread, where asked: a deck's or crowns'?
+    bumpy = None  # RANSAC's plane's spread, once asked: a deck's or crowns'?
     for _ in range(LAYERING_ROUNDS):  # the direction the planes found along it share
         layering = _layering(probe @ dom.normal)
         best = None
@@ -354,10 +354,9 @@ def planes_and_lesser_peaks(points: np.ndarray, seed: int = 0) -> tuple[Planes, 
                 # as sharply will do where RANSAC's plane is no flat one and this band's is
                 if need == 1.0 or got <= layering:
                     continue
-                if not bumpy:
-                    bumpy.append(plane_spread(probe, dom.normal, dom.offset))
-                flat = plane_spread(probe, n, -float(n @ centre))
-                if bumpy[0] <= FLAT_RATIO * flat + FLAT_SLACK:
+                if bumpy is None:
+                    bumpy = plane_spread(probe, dom.normal, dom.offset)
+                if bumpy <= FLAT_RATIO * plane_spread(probe, n, -float(n @ centre)) + FLAT_SLACK:
                     continue
             best = (got, n, centre)
         if best is None:
