@@ -577,3 +577,21 @@ print("torch imported" if "torch" in sys.modules else "no torch", file=sys.stder
     assert len(got) == len(ref.bags) >= 10
     key = sorted(tuple(np.round(b.T_frame_bag[:2, 3], 4)) for b in ref.bags)
     assert sorted(tuple(np.round(b["position"][:2], 4)) for b in got) == key
+
+
+@pytest.mark.slow
+def test_a_far_stereo_cartons_tilt_is_fitted_on_most_of_its_top():
+    """Used stereo carton scene 43013: 13 cartons (0.30 x 0.20 x 0.15, one 0.35 x 0.25)
+    2.6-2.7 m from the camera, each tilted up to 4 deg each way. The camera's noise there
+    is ~8 mm a pixel, correlated over 1.5 pixels: fitted on the points 3 cm in from its
+    sides within +-8 mm of the top's plane (60% of them), three tops came out 2.1-2.7 deg
+    off (rms 1.45); 1.5 cm in, within twice the top's own noise (``boxes.PLANE_MARGIN``,
+    ``PLANE_BAND_NOISE``), none is 2 deg off."""
+    scene, res = _located(43013, "cartons", "stereo")
+    truths = [scene.T_base_world @ b.T_world_bag for b in scene.bags]
+    tilts = []
+    for b in res.bags:
+        T = min(truths, key=lambda t: np.linalg.norm(t[:3, 3] - b.T_frame_bag[:3, 3]))
+        tilts.append(np.degrees(np.arccos(min(1.0, abs(T[:3, 2] @ b.T_frame_bag[:3, 2])))))
+    assert len(tilts) == 13
+    assert max(tilts) < 2.0 and np.sqrt(np.mean(np.square(tilts))) < 1.2

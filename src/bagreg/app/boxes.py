@@ -35,8 +35,15 @@ COPLANAR_TOP = 0.02
 #: template of a 0.40 x 0.30 footprint on a 0.20 m carton of that footprint, its top on the
 #: carton's top, reached 47 mm below the deck (stereo mixed scene 27041, from 2.6 m)
 SUNK, SUNK_NOISE = 0.02, 3.0
-#: its top's plane is fitted on its points within the footprint shrunk by this
-PLANE_MARGIN = 0.03
+#: its top's plane is fitted on its points within the footprint shrunk by this: past the
+#: frame's edge pixels (fattened gaps, flying pixels), into the last few millimetres of a
+#: rounded edge. Before session 33 3 cm, which left a 0.25 x 0.18 top 0.19 x 0.12 to fit:
+#: half the points, two thirds of the lever arm (stereo cartons 2.6 m and more from the
+#: camera tilted 1.1-1.7 deg rms by their noise, 0.8-1.4 deg with this; used 43000)
+PLANE_MARGIN = 0.015
+#: ... and on those of them within this many times the depth noise on its top (measured
+#: on them; at least ``DIP``) of its plane: +-8 mm kept 60% of a stereo top 2.8 m away
+PLANE_BAND_NOISE = 2.0
 #: how far in from its sides a carton's top face is flat: cardboard edges are rounded over
 #: their last 8-20 mm (the real frame of issue #15), so free space is judged inside this
 ROUNDED_EDGE = 0.02
@@ -82,7 +89,12 @@ def _pose(c: Candidate, fp: Footprint, top: np.ndarray, T_cs: np.ndarray) -> np.
     the origin a carton height below the top."""
     n = np.array([0.0, 0.0, 1.0])
     z_at = c.z_top
-    top = top[np.abs(top[:, 2] - c.top_height(top[:, :2])) <= DIP]
+    r = top[:, 2] - c.top_height(top[:, :2])
+    # the noise: a robust standard deviation (1.4826 x the median absolute deviation) of
+    # the heights within 3 ``DIP`` of the plane
+    near = r[np.abs(r) <= 3 * DIP]
+    noise = 1.4826 * float(np.median(np.abs(near - np.median(near)))) if len(near) else 0.0
+    top = top[np.abs(r) <= max(DIP, PLANE_BAND_NOISE * noise)]
     if len(top) >= 30:
         centre = top.mean(axis=0)
         # the normal: the scatter's axis of least spread (its 3 x 3 eigenproblem: 4x faster
