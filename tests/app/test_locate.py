@@ -559,6 +559,29 @@ def test_a_sack_joined_to_the_stretch_wrap_round_its_load_is_claimed_alone(seed,
     assert 0 in errs and errs[0].position_mm < 5 and errs[0].rotation_deg < 2
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("sensor", ["structured_light", "stereo"])
+def test_a_sack_beside_one_cut_by_the_border_is_claimed_off_its_footprint(sensor):
+    """Used sack scene 44008: two sacks side by side 1.3 m under the camera, one 60% in
+    view, one instance. Fitted as one it is rejected for its confidence (0.49); refitted on
+    its inliers the sack wholly in view passes every check, but the rest also held that
+    sack's rounded edges and sides, and its fit sank 4 cm into the pallet and slid into free
+    space: both sacks were lost. The rest less the first sack's footprint is fitted instead
+    (``fitting.claim``): the sack in view is found, and the cut one too (structured light)
+    or rejected as mostly out of view (stereo)."""
+    from bagreg.app.demo import measure
+    from bagreg.data.scenes import SceneConfig
+
+    scene = render_scene(44008, SceneConfig(kind="sacks", world="pallet"), sensor=sensor)
+    res = locate(_cloud(scene), scene.bags[0].template, scene.T_base_camera)
+    errs = {e.truth_id: e for e in measure(res, scene)}
+    assert 1 in errs and errs[1].position_mm < 5 and errs[1].rotation_deg < 2
+    if sensor == "structured_light":
+        assert 0 in errs and errs[0].position_mm < 10 and errs[0].rotation_deg < 3
+    else:
+        assert [r.check for r in res.rejected] == ["in_view"]
+
+
 def test_no_second_bag_is_claimed_over_the_first(monkeypatch):
     """Plane scene 1033: two second-layer sacks 14 cm apart on a bottom one. Their fit as one
     (45 mm off) is rejected for its confidence; refitted on its inliers (35 mm off) and with

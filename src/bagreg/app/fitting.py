@@ -20,6 +20,7 @@ import numpy as np
 from bagreg.app.checks import CHECKS, DepthIndex, Measures, first_failure, measure
 from bagreg.app.config import CLEAR_FIT, COARSE_POINTS, FIT_POINTS, SACK_FIT_POINTS, LocateConfig
 from bagreg.app.instances import footprint_area, initial_poses, plane_coords, split_touching
+from bagreg.app.instances_search import CUT_IN_VIEW
 from bagreg.app.results import Candidate, Rejected
 from bagreg.app.sack_fit import fit_sack
 from bagreg.data.bags import SackShape
@@ -205,6 +206,18 @@ def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
     return max(shared)
 
 
+def _under(ctx: FitContext, T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``(N,)`` bool: which camera-frame ``points`` lie, on the support plane, on the
+    footprint of the template at ``T_camera_bag`` (within twice its points' spacing)."""
+    from scipy.spatial import cKDTree
+
+    tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
+    feet = plane_coords(tmpl @ T[:3, :3].T + T[:3, 3], normal)
+    reach = 2.0 * np.sqrt(ctx.footprint / len(tmpl))  # as ``_overlap``
+    d = cKDTree(feet).query(plane_coords(points, normal), distance_upper_bound=reach)[0]
+    return d <= reach
+
+
 class Fitted(NamedTuple):
     """One bag's final fit and its checks: the part fitted, its pose, the candidate or why
     not, and what the checks judged it by."""
@@ -307,15 +320,39 @@ def claim(
     own = final_fit(ctx, Part(part.instance, part.obs[on], T)).result
     if not isinstance(own, Candidate):
         return None
-    rest = part.obs[~on]
     normal = ctx.segmentation.plane.normal
     # the points' spacing on the bag's top: its inliers over the area they cover
     spacing = float(np.sqrt(footprint_area(plane_coords(part.obs[on], normal)) / on.sum()))
-    if holds_no_bag(ctx, rest, spacing):
+    if holds_no_bag(ctx, part.obs[~on], spacing):
         return (own,)  # films round the load joined to the bag: it alone
+    found = _second_bag(ctx, part, own, on)
+    if found is None:
+        # the rest less what lies on the first bag's footprint (its rounded edges and sides,
+        # off the template by more than the inlier distance), for a bag cut by the image's
+        # border: fitted to those points too, a sack 60% in view sank 4 cm and slid into
+        # free space, and the sack wholly in view beside it was lost with it (used sack
+        # scene 44008, both sensors). Only where the rest as it is explains no bag: those
+        # points can hold such a bag's fit in place (sack scene 37). A trimmed rest that
+        # holds no bag does not report the first alone (plane scene 1033: its first bag,
+        # 46 mm off, was reported so)
+        mine = on | _under(ctx, own.T_camera_bag, part.obs)
+        if (~mine).sum() >= 3:
+            found = _second_bag(ctx, part, own, mine, cut=True)
+    return found
+
+
+def _second_bag(
+    ctx: FitContext, part: Part, own: Candidate, mine: np.ndarray, cut: bool = False
+) -> tuple[Candidate, Candidate | Rejected] | None:
+    """``claim``'s two bags: ``own`` (fitted on the points ``mine`` of ``part``) and a fit
+    of the rest, or ``None`` where the rest's fit does not explain a bag (``cut``: or is not
+    cut by the image's border, less than ``CUT_IN_VIEW`` of it in view)."""
+    rest = part.obs[~mine]
     T_rest = coarse_fit(ctx, BagJob(rest, rest, 1000 + part.instance))
     other_fit = final_fit(ctx, Part(part.instance, rest, T_rest))
     other = other_fit.result
+    if cut and other_fit.measures.in_view >= CUT_IN_VIEW:
+        return None
     if isinstance(other, Candidate):
         T_other = other.T_camera_bag
     else:  # every check it fails one of a bag mostly out of view
@@ -324,7 +361,7 @@ def claim(
         if not failed <= UNSEEN_CHECKS:
             return None
         T_other = other.T_frame_bag  # (final_fit's: the camera frame, until locate reports it)
-    joint = float(own.confidence * on.sum() + other.confidence * len(rest)) / len(part.obs)
+    joint = float(own.confidence * mine.sum() + other.confidence * len(rest)) / len(part.obs)
     if joint < ctx.cfg.min_confidence:
         return None
     if _overlap(ctx, own.T_camera_bag, T_other) > MAX_CLAIM_OVERLAP:
