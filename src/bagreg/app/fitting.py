@@ -191,14 +191,21 @@ def final_pose(ctx: FitContext, part: Part) -> FinalPose:
 MAX_CLAIM_OVERLAP = 0.2
 
 
+def _feet(ctx: FitContext, T: np.ndarray) -> tuple[np.ndarray, float]:
+    """The template's footprint at pose ``T_camera_bag``: its points on the support plane
+    ``(M, 2)``, and twice their spacing (how near a point must lie to be on it)."""
+    tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
+    feet = plane_coords(tmpl @ T[:3, :3].T + T[:3, 3], normal)
+    return feet, 2.0 * np.sqrt(ctx.footprint / len(tmpl))
+
+
 def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
     """The fraction of the smaller of two fitted bags' footprints (the template at each pose
     ``T_camera_bag``, on the support plane) that lies within the other's."""
     from scipy.spatial import cKDTree
 
-    tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
-    feet = [plane_coords(tmpl @ T[:3, :3].T + T[:3, 3], normal) for T in (a, b)]
-    reach = 2.0 * np.sqrt(ctx.footprint / len(tmpl))  # twice the template's point spacing
+    (fa, reach), (fb, _) = _feet(ctx, a), _feet(ctx, b)
+    feet = [fa, fb]
     shared = [
         float((cKDTree(feet[1 - k]).query(feet[k], distance_upper_bound=reach)[0] <= reach).mean())
         for k in (0, 1)
@@ -208,14 +215,12 @@ def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
 
 def _under(ctx: FitContext, T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """``(N,)`` bool: which camera-frame ``points`` lie, on the support plane, on the
-    footprint of the template at ``T_camera_bag`` (within twice its points' spacing)."""
+    footprint of the template at ``T_camera_bag``."""
     from scipy.spatial import cKDTree
 
-    tmpl, normal = ctx.template.points, ctx.segmentation.plane.normal
-    feet = plane_coords(tmpl @ T[:3, :3].T + T[:3, 3], normal)
-    reach = 2.0 * np.sqrt(ctx.footprint / len(tmpl))  # as ``_overlap``
-    d = cKDTree(feet).query(plane_coords(points, normal), distance_upper_bound=reach)[0]
-    return d <= reach
+    feet, reach = _feet(ctx, T)
+    xy = plane_coords(points, ctx.segmentation.plane.normal)
+    return cKDTree(feet).query(xy, distance_upper_bound=reach)[0] <= reach
 
 
 class Fitted(NamedTuple):
@@ -303,7 +308,8 @@ def claim(
     together they must explain at least ``min_confidence`` of the points, and each bag
     reported reports that joint fraction as its confidence. ``None`` otherwise. The first
     alone where the rest holds no bag (``holds_no_bag``: stretch wrap round the load joined
-    to a sack at its edge).
+    to a sack at its edge). Where the rest's fit explains no bag, the rest less what lies on
+    the first bag's footprint is fitted once more, for a bag cut by the image's border.
 
     Two sacks side by side, one cut by the image border, make an instance of less than
     ``split_ratio`` footprints, which is not split: the sack wholly in view is fitted right
