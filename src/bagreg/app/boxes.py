@@ -18,7 +18,7 @@ import numpy as np
 from bagreg.app import kernels
 from bagreg.app.footprints import DIP, Candidate, Footprint, view_of
 from bagreg.app.instances_search import search
-from bagreg.app.support import SupportPlane, choose_support
+from bagreg.app.support import SupportPlane, choose_support, mad_sigma
 from bagreg.app.templates import TemplateSpec
 from bagreg.geometry import inverse, make_transform
 
@@ -90,10 +90,8 @@ def _pose(c: Candidate, fp: Footprint, top: np.ndarray, T_cs: np.ndarray) -> np.
     n = np.array([0.0, 0.0, 1.0])
     z_at = c.z_top
     r = top[:, 2] - c.top_height(top[:, :2])
-    # the noise: a robust standard deviation (1.4826 x the median absolute deviation) of
-    # the heights within 3 ``DIP`` of the plane
-    near = r[np.abs(r) <= 3 * DIP]
-    noise = 1.4826 * float(np.median(np.abs(near - np.median(near)))) if len(near) else 0.0
+    near = r[np.abs(r) <= 3 * DIP]  # the noise: the heights' within 3 ``DIP`` of the plane
+    noise = mad_sigma(near) if len(near) else 0.0
     top = top[np.abs(r) <= max(DIP, PLANE_BAND_NOISE * noise)]
     if len(top) >= 30:
         centre = top.mean(axis=0)

@@ -205,7 +205,7 @@ def _overlap(ctx: FitContext, a: np.ndarray, b: np.ndarray) -> float:
     from scipy.spatial import cKDTree
 
     (fa, reach), (fb, _) = _feet(ctx, a), _feet(ctx, b)
-    feet = [fa, fb]
+    feet = (fa, fb)
     shared = [
         float((cKDTree(feet[1 - k]).query(feet[k], distance_upper_bound=reach)[0] <= reach).mean())
         for k in (0, 1)

@@ -226,7 +226,7 @@ def plane_noise(points: np.ndarray, normal: np.ndarray, offset: float) -> float:
     r = _near(points, normal, offset)
     if len(r) < 100:
         return 0.0
-    return _mad_sigma(r)
+    return mad_sigma(r)
 
 
 def _near(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
@@ -237,7 +237,8 @@ def _near(points: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
     return r[np.abs(r) <= 3 * PLANE_DISTANCE]
 
 
-def _mad_sigma(r: np.ndarray) -> float:
+def mad_sigma(r: np.ndarray) -> float:
+    """A robust standard deviation of ``r``: 1.4826 x its median absolute deviation."""
     return float(1.4826 * np.median(np.abs(r - np.median(r))))
 
 
@@ -253,7 +254,7 @@ def plane_spread(points: np.ndarray, normal: np.ndarray, offset: float) -> float
     r = _near(points, normal, offset)
     if len(r) < 100:
         return 0.0
-    mad = _mad_sigma(r)
+    mad = mad_sigma(r)
     if mad <= 0.0:
         return mad
     fit = _plane_mixture(r, mad)
