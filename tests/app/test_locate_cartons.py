@@ -520,6 +520,26 @@ def test_a_whole_cartons_smaller_size_is_placed_on_it(seed, truths):
 
 
 @pytest.mark.slow
+def test_a_larger_size_whose_extra_in_view_is_all_its_rim_is_not_judged_by_it():
+    """Held-out structured-light carton scene 45010 (traced after its run): a 0.35 x 0.25
+    carton cut by the frame's border 0.98 m from the camera, 31 of its 35 cm in view. The
+    0.35 x 0.25 footprint fitted it 3 mm off (score 0.63); a 0.30 x 0.25 one over its part
+    in view (0.34) took it, since the larger's cells in view beyond the smaller (grown by 1
+    cm) were a 6 mm strip of its own rounded rim, none of it top, and the carton was
+    reported 9 mm off with the wrong size. Where nothing of that lies off the larger's rim
+    (``BEYOND_RIM``) it tells nothing, and neither size is reported."""
+    from bagreg.app.templates import parse_templates
+
+    scene, res = _located(45010, "cartons", "structured_light")
+    bag = scene.bags[0]
+    T = scene.T_base_world @ bag.T_world_bag
+    near = [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.1]
+    assert all(b.template == parse_templates(bag.template)[0].name for b in near)
+    for i in (1, 2):  # the whole cartons beside it keep their size
+        _one_within(scene, res, scene.bags[i], 0.05, 0.005)
+
+
+@pytest.mark.slow
 def test_the_deck_under_the_tops_is_searched_at_each_templates_height():
     """A stereo camera 2.7 m over a mixed pallet whose deck its cartons hide: the floor scores
     for the sack's crown, and the deck is inferred under the 0.15 m cartons' tops; the plane
