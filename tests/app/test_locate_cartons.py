@@ -540,6 +540,18 @@ def test_a_larger_size_whose_extra_in_view_is_all_its_rim_is_not_judged_by_it():
 
 
 @pytest.mark.slow
+def test_a_found_cartons_pose_is_its_outline_where_it_faces_depth():
+    """Used stereo carton scene 45005: a 0.30 x 0.25 carton 1.54 m from the camera between
+    two of its height, a dark label over one end. The label's hole opens onto the gap at
+    that end, and its edges, 2-3 cm in along part of the end, pulled the end's outline in;
+    the insets stayed within ``OUTLINE_SIZE_TOL`` of each other and the carton was
+    reported 8.8 mm off along its length. Each found carton's pose is fitted once more on
+    its outline where it faces depth (``search``'s ``refit``)."""
+    scene, res = _located(45005, "cartons", "stereo")
+    _one_within(scene, res, scene.bags[5], 0.05, 0.005)
+
+
+@pytest.mark.slow
 def test_the_deck_under_the_tops_is_searched_at_each_templates_height():
     """A stereo camera 2.7 m over a mixed pallet whose deck its cartons hide: the floor scores
     for the sack's crown, and the deck is inferred under the 0.15 m cartons' tops; the plane

@@ -1196,6 +1196,35 @@ def search(
                 out.append((fill[j], x[j], y[j], yaw[j], t, k))
         return np.array(out).reshape(-1, 6)
 
+    def refit(c: Candidate, kept: list[Candidate]) -> Candidate:
+        """Found carton ``c`` moved and turned to the fit of its outline where it faces
+        depth (``fit_outline``), the other kept cartons claimed, where that fit holds and
+        some of its outline faces none: a dark label over an end, whose hole's edges pull
+        the end's line in without parting the insets past ``OUTLINE_SIZE_TOL``, left a
+        carton 9 mm off along its length (used stereo carton scene 45005). The search's
+        choices are made: only the pose moves, by at most ``OUTLINE_OUTLIER`` (the points
+        the first fit could not tell apart from its outline; a refit 25 mm away put a carton
+        of used stereo scene 36000 there, confidently wrong)."""
+        fp = footprints[c.template]
+        others = dips.copy()
+        for f in kept:
+            if f is not c:
+                ff = footprints[f.template]
+                w = window(hm, f.x, f.y, np.hypot(ff.length, ff.width) / 2 + hm.cell)
+                others[w.index] |= f.contains(w.xy, ff).reshape(w.shape)
+        seen = views.get((c.template, c.layer))
+        cut = cut_by_view(c, fp, view)
+        every = outline_points(c, fp, hm, others, outline_band, seen)
+        facing = outline_points(c, fp, hm, others, outline_band, seen, facing_depth=True)
+        if len(facing) == len(every):
+            return c
+        got = _fit_outline(facing, c, fp, hm, seen, cut, cut_insets[c.template])
+        if not isinstance(got, Candidate) or got is c:
+            return c
+        if np.hypot(got.x - c.x, got.y - c.y) > OUTLINE_OUTLIER:
+            return c
+        return c._replace(x=got.x, y=got.y, yaw=got.yaw)
+
     examined_at = np.zeros(len(cands), dtype=int)  # how many were found when examined
     for _ in range(PASSES):
         n_found = len(found)
@@ -1219,4 +1248,4 @@ def search(
             alive &= ~overlapping(
                 f, footprints[f.template], cands[:, 1], cands[:, 2], cands[:, 3], half
             )
-    return SearchResult(found, hm, considered)
+    return SearchResult([refit(c, found) for c in found], hm, considered)
