@@ -457,6 +457,12 @@ def _region_start(cand: Candidate, fp: Footprint, hm: HeightMap, regions: Region
     return c._replace(yaw=fit_yaw(rxy - [c.x, c.y], fp, cand.yaw, 0.5 * fp.turns))
 
 
+def _axes(yaw: float) -> np.ndarray:
+    """``(2, 2)``: a footprint's length and width axes (rows) at ``yaw``."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, s], [-s, c]])
+
+
 def fit_yaw(xy: np.ndarray, fp: Footprint, yaw: float, span: float) -> float:
     """The yaw (radians) within ``span`` degrees of ``yaw`` at which the footprint, centred
     on the origin, holds the most of the cells ``xy`` ``(N, 2)`` (a region's cells about its
@@ -820,10 +826,10 @@ def search(
     blocked = dips.copy()
     side_covers: dict[tuple, list] = {}  # a whole placed carton's ``side_cover``, by its pose
 
-    def claim(c: Candidate) -> None:
+    def claim(c: Candidate, cells: np.ndarray = blocked) -> None:  # c's footprint, in cells
         fp = footprints[c.template]
         w = window(hm, c.x, c.y, np.hypot(fp.length, fp.width) / 2 + hm.cell)
-        blocked[w.index] |= c.contains(w.xy, fp).reshape(w.shape)
+        cells[w.index] |= c.contains(w.xy, fp).reshape(w.shape)
 
     def examine(i: int) -> Candidate | None:
         """Coarse candidate ``i`` refined, fitted to its outline and re-scored on its own
@@ -915,7 +921,7 @@ def search(
         fc, fp, k = footprints[c.template], footprints[t], layer_near(t, c.z_top)
         if k is None:
             return []
-        axes = np.array([[np.cos(c.yaw), np.sin(c.yaw)], [-np.sin(c.yaw), np.cos(c.yaw)]])
+        axes = _axes(c.yaw)
         out = []
         for turn in (0, 1):  # its length along c's length, or across
             du = fc.length / 2 - (fp.length, fp.width)[turn] / 2
@@ -952,7 +958,7 @@ def search(
             return []
         # side_cover's order: the ends at +-length/2 (axis 0), the sides at +-width/2 (axis 1)
         open_sides = [i for i, k in enumerate(covers) if k is not None and k[0] < OUTLINE_COVER]
-        axes = np.array([[np.cos(c.yaw), np.sin(c.yaw)], [-np.sin(c.yaw), np.cos(c.yaw)]])
+        axes = _axes(c.yaw)
         out = []
         for t, turn, axis, grow in grows:
             fp, k = footprints[t], layer_near(t, c.z_top)
@@ -1169,7 +1175,7 @@ def search(
         of ``f``'s sides, either way round, ``NEIGHBOUR_GAP`` from it and centred on the side
         or flush with either end, where ``NEIGHBOUR_FILL`` of its core is unclaimed top."""
         ff = footprints[f.template]
-        axes = np.array([[np.cos(f.yaw), np.sin(f.yaw)], [-np.sin(f.yaw), np.cos(f.yaw)]])
+        axes = _axes(f.yaw)
         f_half = np.array([ff.length, ff.width]) / 2
         out = []
         for (t, k), (m, _) in tops.items():
@@ -1209,9 +1215,7 @@ def search(
         others = dips.copy()
         for f in kept:
             if f is not c:
-                ff = footprints[f.template]
-                w = window(hm, f.x, f.y, np.hypot(ff.length, ff.width) / 2 + hm.cell)
-                others[w.index] |= f.contains(w.xy, ff).reshape(w.shape)
+                claim(f, others)
         seen = views.get((c.template, c.layer))
         cut = cut_by_view(c, fp, view)
         every = outline_points(c, fp, hm, others, outline_band, seen)
