@@ -645,6 +645,17 @@ def choose_support(
         k = int(np.argmax(raw))
         if scores[k] < 0.0 and raw[k] > max(scores[j], 0.0) and apart(k):
             rivals.append(SupportPlane(*planes[k], raw[k], cands))
+    if flat_tops and lesser and scores[j] >= 0.0:
+        # a deck between cartons that is no plane of the histogram, only a lesser peak of
+        # its 1 cm bins, is searched as well where it scores better than the chosen plane
+        # (``_deck_in_noise``; the search tells): a stereo camera 2.5 m over seven cartons
+        # and two feed sacks, the deck showing only between them, saw the sacks' crowns 7
+        # cm over it as the nearest plane that scores (0.012); the deck, a lesser peak,
+        # scored 0.098, and was never searched: seven cartons were lost and a sack reported
+        # as a carton (mixed stereo scene 46057, traced after its held-out run)
+        deck = _deck_in_noise(sub, lesser, planes[-1], scores[j], heights, 1.0, flattest)
+        if deck is not None and apart_offset(deck.offset):
+            rivals.append(deck._replace(candidates=cands))
     if flat_tops and best >= MIN_SUPPORT_SCORE:
         # a deck out of sight under the tops, though a plane in view scores: the floor holds
         # the crowns of sacks beside the cartons at about their height over it (stereo mixed
