@@ -260,7 +260,8 @@ def _outline_ref(cand, fp, hm, dips, band, view=None, facing_depth=False):
     hole = ~depth & cand.contains(flat, fp, -OUTLINE_MAX_INSET).reshape(win.shape)
     if seen is not None:
         hole &= seen
-    region = ndimage.binary_fill_holes((lab == np.bincount(core).argmax()) | hole)
+    own = lab == np.bincount(core).argmax()
+    region = ndimage.binary_fill_holes(own | hole)
     reach = cand.contains(flat, fp, OUTLINE_REACH).reshape(win.shape)
     pts = []
     for axis in (0, 1):
@@ -268,8 +269,8 @@ def _outline_ref(cand, fp, hm, dips, band, view=None, facing_depth=False):
             edge = region & ~np.roll(region, -step, axis=axis) & reach
             if seen is not None:
                 edge &= np.roll(seen, -step, axis=axis)
-            if facing_depth:
-                edge &= np.roll(depth, -step, axis=axis)
+            if facing_depth:  # from the top seen, not a hole taken as top
+                edge &= np.roll(depth, -step, axis=axis) & own
             border = [slice(None), slice(None)]
             border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
             edge[tuple(border)] = False

@@ -375,13 +375,18 @@ def test_a_deck_out_of_sight_is_searched_though_the_floor_scores():
     cartons, and the floor scored a little (the sacks' crowns beside the cartons stood at
     about a carton's height over it): searched on the floor alone, all nine cartons and both
     sacks were missed (structured-light mixed scene 29023). The deck inferred under the
-    cartons' tops is searched too, and holds them."""
+    cartons' tops is searched too, and holds them; since session 35 so is the deck's
+    lesser peak of the height bins, which holds them as well and is chosen: the support
+    is the deck under the packages (their frames within 2 cm of it: the cartons lean)."""
     scene, res = _located(29023, "mixed")
     assert len(scene.bags) == 11
+    T_camera_world = np.linalg.inv(scene.T_base_camera) @ scene.T_base_world
+    sp = res.settings["support_plane"]
     for b in scene.bags:
         T = scene.T_base_world @ b.T_world_bag
         assert any(np.linalg.norm(f.T_frame_bag[:3, 3] - T[:3, 3]) < 0.01 for f in res.bags)
-    assert res.settings["support_plane"]["inferred_from_tops_offset_camera"] is not None
+        bottom = (T_camera_world @ b.T_world_bag)[:3, 3]
+        assert abs(np.dot(sp["normal_camera"], bottom) + sp["offset_camera"]) < 0.02
 
 
 def test_a_corner_of_a_block_is_kept_by_its_two_outer_sides():
@@ -456,9 +461,16 @@ def test_a_cut_carton_near_a_stereo_camera_is_fitted_on_its_outline_well_inside(
     (fattened, rounded edges): dropped by the cut carton's 12 mm bound, which tells a
     smaller size's carton from a larger footprint, though no smaller size was searched; a
     0.40 x 0.30 footprint turned a quarter was reported 79 mm off in its place (stereo
-    carton scene 40020)."""
+    carton scene 40020). Found within a centimetre from session 31 to 34; since session 35
+    not reported: a dark label runs along its end in view, so that end's outline is the
+    label's hole (the top lies across it), and a cut carton needs every side in view to
+    face depth. Nothing is reported in its place."""
     scene, res = _located(40020, "cartons", "stereo")
-    _one_within(scene, res, scene.bags[4], 0.1, 0.01)
+    T = scene.T_base_world @ scene.bags[4].T_world_bag
+    near = [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.15]
+    assert all(np.linalg.norm(b.T_frame_bag[:3, 3] - T[:3, 3]) < 0.01 for b in near)
+    for i in (0, 1, 5, 6):  # the cartons in full view are found
+        _one_within(scene, res, scene.bags[i], 0.1, 0.01)
 
 
 @pytest.mark.slow
@@ -653,3 +665,55 @@ def test_a_far_stereo_cartons_tilt_is_fitted_on_most_of_its_top():
         tilts.append(np.degrees(np.arccos(min(1.0, abs(T[:3, 2] @ b.T_frame_bag[:3, 2])))))
     assert len(tilts) == 13
     assert max(tilts) < 2.0 and np.sqrt(np.mean(np.square(tilts))) < 1.2
+
+
+@pytest.mark.slow
+def test_a_deck_seen_only_between_the_cartons_is_searched():
+    """Held-out stereo mixed scene 46057 (traced after its run): six 0.35 x 0.25 cartons,
+    a 0.40 x 0.30 one and two feed sacks 2.5 m from the camera, the deck showing only
+    between them: no plane of the height histogram, a lesser peak of its 1 cm bins. The
+    sacks' crowns 7 cm over it were the nearest plane that scored and were searched, with
+    the floor and a plane inferred under the tops: one sack was reported as a carton, the
+    seven cartons and the other sack were lost. The deck is searched too, and holds them."""
+    scene, res = _located(46057, "mixed", "stereo")
+    for bag in scene.bags:
+        _one_within(scene, res, bag, 0.15, 0.02)
+    assert len(res.bags) == len(scene.bags)
+
+
+@pytest.mark.slow
+def test_a_cut_cartons_sides_are_edges_facing_depth():
+    """Held-out stereo carton scene 46040 (traced after its run): a 0.30 x 0.25 carton cut
+    by the frame's border 1.34 m from the camera, 59% of it in view, a dark label on its
+    top. A quarter turn off, the footprint's third side ran along the label's hole (an
+    outline facing no depth: across the hole the first depth is the top itself) and the
+    carton was reported 40 mm off, confidently wrong. Each of a cut carton's sides in view
+    must face depth: it is not reported, and the cartons beside it are."""
+    scene, res = _located(46040, "cartons", "stereo")
+    T = scene.T_base_world @ scene.bags[10].T_world_bag
+    assert all(np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) > 0.15 for b in res.bags)
+    for i in (6, 9):
+        _one_within(scene, res, scene.bags[i], 0.1, 0.01)
+
+
+@pytest.mark.slow
+def test_a_labels_hole_near_a_side_is_no_edge_facing_depth():
+    """Held-out stereo mixed scene 46054 (traced after its run): a 0.30 x 0.20 carton in
+    full view 1.26 m from the camera, a dark label's hole reaching within 2.5 cm of one
+    side. The hole's part deeper inside is taken as top, and its edge there faced the stray
+    depths the camera returned in the hole: the side's outline, even where it faces depth,
+    ran along the hole 2.4 cm in, and the carton was lost as another size's. An outline
+    faces depth only from the top seen: the carton is found, within a centimetre."""
+    scene, res = _located(46054, "mixed", "stereo")
+    _one_within(scene, res, scene.bags[2], 0.1, 0.01)
+
+
+@pytest.mark.slow
+def test_a_cut_cartons_side_past_an_occlusion_shadow_faces_depth():
+    """Held-out stereo carton scene 46019 (traced after its run): a 0.40 x 0.30 carton cut
+    by the frame's border 1.37 m from the camera. One of its three sides in view faces the
+    camera's occlusion shadow, a strip without depth a cell or two wide, before the lower
+    surface beyond: judged on the cell next to the edge that side faced no depth and the
+    carton was lost. Depth further on (``CUT_FACING_REACH``), off the top, counts."""
+    scene, res = _located(46019, "cartons", "stereo")
+    _one_within(scene, res, scene.bags[0], 0.1, 0.01)

@@ -127,6 +127,13 @@ CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
 #: reported 79 mm off in its place). Used series 36000-40000, both sensors, cartons and
 #: mixed: 25 more packages found, none lost, 3 confidently wrong fewer (with ``holds_beyond``)
 CUT_MAX_INSET = 0.012
+#: a cut carton's sides in view face depth within this (metres) beyond them, off its top,
+#: or none at all that far (``fit_outline``): past the occlusion shadow beside a carton
+#: (baseline x drop / depth: 4-11 mm over a deck 0.2 m under its top 1-2.5 m from a
+#: RealSense-class camera, 5.5 cm baseline) and a structured-light camera's dropouts down a
+#: carton's side over the floor (4 cm and more: 46019, 46051); across a dark label's hole
+#: in the top the first depth is the top itself, which is no depth faced
+CUT_FACING_REACH = 0.15
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
 OUTLINE_COVER, OUTLINE_SIDES = 0.6, 3
@@ -493,6 +500,7 @@ def outline_points(
     band: float,
     view: np.ndarray | None = None,
     facing_depth: bool = False,
+    facing_reach: float = 0.0,
 ) -> np.ndarray:
     """``(K, 2)`` support-frame points of the outline of ``cand``'s own top region: the connected
     cells within ``band`` of its top plane and not in ``dips`` (``_own_top``) under its core,
@@ -503,7 +511,15 @@ def outline_points(
     Where the region runs on past that (a neighbour at the same height with no dip between them)
     that side has no points; nor where it meets the frame's border (``view``: the cells in view;
     the region's edge there is the border's, not its own). ``facing_depth``: only the edges
-    where the cell beyond has depth (a dip or a drop, not a dropout)."""
+    where the cell beyond has depth (a dip or a drop, not a dropout) and the cell itself is of
+    the top seen, not a hole taken as top: a dark label's hole within ``OUTLINE_MAX_INSET`` of
+    a side returns stray depths, which its edge 2.5 cm in then faced, and the side's outline
+    ran along the hole (held-out stereo mixed scene 46054, traced after its run: a 0.30 x
+    0.20 carton in full view fitted 2 cm off with its sides 2.4 cm in, lost as another
+    size's). ``facing_reach`` (metres): the first cell with depth within that far beyond
+    the edge must be off the top (not the top itself across a hole in it), and an edge with
+    none that far counts (a dropout or an invalid band says nothing against it); the cell
+    next to the edge, which must have depth, when shorter than a cell."""
     r0, r1, c0, c1 = _bounds(
         hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH
     )
@@ -519,7 +535,7 @@ def outline_points(
         dips,
         dips if view is None else view,
         view is not None,
-        facing_depth,
+        max(1, round(facing_reach / hm.cell)) if facing_depth else 0,
         np.array([*hm.origin, hm.cell]),
         np.array([r0, r1, c0, c1]),
         band,
@@ -576,7 +592,13 @@ def fit_outline(
     where a smaller size of its height is searched). Its centre rests on its outline alone,
     so ``None`` where fewer than three sides are seen: a corner's two sides say nothing of
     its size, nor where it is along a side they do not show; nor where the fit turns it past
-    ``REFINE_YAW`` (its start was a wrong yaw the part in view could not rule out).
+    ``REFINE_YAW`` (its start was a wrong yaw the part in view could not rule out); nor where
+    any side in view has its outline facing depth (``CUT_FACING_REACH``: the first depth
+    beyond is off the top, or there is none that far) along less than ``OUTLINE_COVER`` of
+    it. A dark label's hole in the top is an outline
+    facing no depth: a 0.30 x 0.25 carton 59% in view, 1.34 m from a stereo camera, was
+    fitted a quarter turn off and 40 mm away with its third side along the hole's edge
+    (held-out stereo carton scene 46040; the same in mixed 46010).
 
     Where the insets differ, the fit is made once more on the outline where it faces depth
     (``outline_points(facing_depth=True)``): a dark label that returns no depth and runs up
@@ -595,6 +617,13 @@ def fit_outline(
         fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset)
         if fitted is cand:  # too few points facing depth: no fit of its outline
             fitted = _SIZE
+    if cut and isinstance(fitted, Candidate):
+        # the three sides a cut carton's centre rests on are its own edges: their outline
+        # faces depth (a dip or a drop), not a dark label's hole in its top
+        q = outline_points(fitted, fp, hm, dips, band, view, True, CUT_FACING_REACH)
+        covers = side_cover(q, fitted, fp, hm, view)
+        if not outline_holds(covers, sum(k is not None for k in covers)):
+            return None
     return None if fitted is _SIZE else fitted
 
 

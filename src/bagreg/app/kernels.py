@@ -398,13 +398,42 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
 
 
 @_jit
+def _facing(
+    height: np.ndarray,
+    blocked: np.ndarray,
+    r: int,
+    c: int,
+    di: int,
+    dj: int,
+    cells: int,
+    pose: np.ndarray,
+    grid: np.ndarray,
+    band: float,
+) -> bool:
+    """Whether the edge of top cell ``(r, c)`` toward ``(di, dj)`` faces depth: of the
+    ``cells`` cells beyond it that way, the first with depth is off the candidate's top (a
+    dip, a drop, a rise, or a carton already claimed; ``_own``), not the top itself across
+    a hole in it; with no depth within them, it faces depth where ``cells`` > 1 (a dropout
+    or an invalid band that far says nothing against an edge). ``cells`` 1: the cell next
+    to it has depth."""
+    R, C = height.shape
+    for k in range(1, cells + 1):
+        rr, cc = r + k * di, c + k * dj
+        if rr < 0 or cc < 0 or rr >= R or cc >= C:
+            return False
+        if np.isfinite(height[rr, cc]):
+            return not _own(height, blocked, rr, cc, pose, grid[0], grid[1], grid[2], band)
+    return cells > 1  # no depth that far: nothing says it is no edge
+
+
+@_jit
 def outline_points(
     pose: np.ndarray,
     height: np.ndarray,
     dips: np.ndarray,
     view: np.ndarray,
     use_view: bool,
-    facing_depth: bool,
+    facing: int,
     grid: np.ndarray,
     window: np.ndarray,
     band: float,
@@ -415,7 +444,9 @@ def outline_points(
 
     ``grid``: the height map's origin ``(x, y)`` and cell; ``halves`` ``(2, 3)``: the half
     length and width of the footprint shrunk by ``CORE_MARGIN``, shrunk by
-    ``OUTLINE_MAX_INSET`` and grown by ``OUTLINE_REACH``."""
+    ``OUTLINE_MAX_INSET`` and grown by ``OUTLINE_REACH``. ``facing``: 0, every edge; else
+    only the edges of the top seen whose first cell with depth within ``facing`` cells
+    beyond is off the top (``_facing``)."""
     ox, oy, cell = grid[0], grid[1], grid[2]
     r0, r1, c0, c1 = window[0], window[1], window[2], window[3]
     R, C = r1 - r0, c1 - c0
@@ -460,7 +491,10 @@ def outline_points(
                         continue
                     if use_view and not view[r0 + ii, c0 + jj]:  # beyond, in view
                         continue
-                    if facing_depth and not np.isfinite(height[r0 + ii, c0 + jj]):
+                    if facing > 0 and not (
+                        own_region[i, j]
+                        and _facing(height, dips, r0 + i, c0 + j, di, dj, facing, pose, grid, band)
+                    ):
                         continue
                     xc, yc = ox + (c0 + j + 0.5) * cell, oy + (r0 + i + 0.5) * cell
                     if axis == 0:
