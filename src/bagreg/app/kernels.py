@@ -446,7 +446,7 @@ def outline_points(
     length and width of the footprint shrunk by ``CORE_MARGIN``, shrunk by
     ``OUTLINE_MAX_INSET`` and grown by ``OUTLINE_REACH``. ``facing``: 0, every edge; else
     only the edges of the top seen whose first cell with depth within ``facing`` cells
-    beyond is off the top (``_facing``)."""
+    beyond is off the top, or, ``facing`` > 1, that have none that far (``_facing``)."""
     ox, oy, cell = grid[0], grid[1], grid[2]
     r0, r1, c0, c1 = window[0], window[1], window[2], window[3]
     R, C = r1 - r0, c1 - c0
