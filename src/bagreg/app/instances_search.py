@@ -595,10 +595,10 @@ def fit_outline(
     ``REFINE_YAW`` (its start was a wrong yaw the part in view could not rule out); nor where
     any side in view has its outline facing depth (``CUT_FACING_REACH``: the first depth
     beyond is off the top, or there is none that far) along less than ``OUTLINE_COVER`` of
-    it. A dark label's hole in the top is an outline
-    facing no depth: a 0.30 x 0.25 carton 59% in view, 1.34 m from a stereo camera, was
-    fitted a quarter turn off and 40 mm away with its third side along the hole's edge
-    (held-out stereo carton scene 46040; the same in mixed 46010).
+    it. A dark label's hole in the top is an outline facing no depth: a 0.30 x 0.25 carton
+    59% in view, 1.34 m from a stereo camera, was fitted a quarter turn off and 40 mm away
+    with its third side along the hole's edge (held-out stereo carton scene 46040; the same
+    in mixed 46010).
 
     Where the insets differ, the fit is made once more on the outline where it faces depth
     (``outline_points(facing_depth=True)``): a dark label that returns no depth and runs up
@@ -618,8 +618,8 @@ def fit_outline(
         if fitted is cand:  # too few points facing depth: no fit of its outline
             fitted = _SIZE
     if cut and isinstance(fitted, Candidate):
-        # the three sides a cut carton's centre rests on are its own edges: their outline
-        # faces depth (a dip or a drop), not a dark label's hole in its top
+        # the sides a cut carton's centre rests on are its own edges: each side in view
+        # faces depth past its edge, not the top itself across a dark label's hole
         q = outline_points(fitted, fp, hm, dips, band, view, True, CUT_FACING_REACH)
         covers = side_cover(q, fitted, fp, hm, view)
         if not outline_holds(covers, sum(k is not None for k in covers)):
