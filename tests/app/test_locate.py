@@ -323,6 +323,41 @@ def test_sack_fit_holds_a_bottom_layer_sack_on_its_support_plane():
         assert fit.fill == pytest.approx(0.86, abs=0.025)
 
 
+def test_sack_fit_weighs_its_residuals_by_the_sensors_noise():
+    """A sack 2.6 m from a stereo camera (8 mm of noise along the rays): the residuals are
+    scaled by that noise, not by a fixed 2 mm, so the support plane and the shape priors keep
+    their weight against the data, and the reach (three times the noise) does not cut the
+    noise's tails. Over 30 noise draws the seam plane stays within 0.8 mm of the plane (at
+    2 mm: up to 1.5 mm off) and the error along the length averages under 1.5 mm (1.8)."""
+    from bagreg.app.sack_fit import fit_sack
+    from bagreg.geometry import euler_to_matrix, inverse, make_transform
+
+    shape = get_template("cement_25kg")
+    deform = Deformation(
+        fill=0.9, sag=0.008, twist=0.02, dents=np.array([[0.15, 0.05, 0.07, 0.012]])
+    )
+    T_cam_bag = make_transform(
+        euler_to_matrix(np.array([30.0, 10.0, -5.0]), "ZYX"), np.array([0.3, -0.2, 2.6])
+    )
+    n = T_cam_bag[:3, 2]
+    plane = (n, float(-n @ T_cam_bag[:3, 3]))
+    off = make_transform(
+        euler_to_matrix(np.array([1.0, -0.5, 0.5]), "ZYX"), np.array([0.005, -0.004, 0.005])
+    )
+    errors = []
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        obs = deform.apply(shape, sample_sack_top(shape, 2000, rng))
+        obs = obs @ T_cam_bag[:3, :3].T + T_cam_bag[:3, 3]
+        rays = obs / np.linalg.norm(obs, axis=1, keepdims=True)
+        obs = obs + rays * rng.normal(0, 0.008, (len(obs), 1))
+        fit = fit_sack(obs, off @ inverse(T_cam_bag), shape, support=plane, depth_noise=0.008)
+        errors.append((fit.T_bag_obs @ T_cam_bag)[:3, 3])  # zero for a perfect fit
+    errors = np.abs(errors)
+    assert errors[:, 2].max() < 0.0008
+    assert errors[:, 0].mean() < 0.0015
+
+
 def test_sack_fit_keeps_the_rigid_fit_when_only_the_flat_crown_is_seen(rng):
     from bagreg.app.sack_fit import fit_sack
 

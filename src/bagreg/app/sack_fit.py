@@ -28,6 +28,8 @@ from bagreg.data.bags import Deformation, SackShape
 #: prior mean and standard deviation of (fill, sag in metres, twist in radians)
 PRIOR_MEAN = np.array([1.0, 0.0, 0.0])
 PRIOR_SIGMA = np.array([0.1, 0.02, 0.04])
+#: ``fit_sack``'s reach is never below this many times the sensor's depth noise
+REACH_NOISE = 3.0
 
 
 class SackFit(NamedTuple):
@@ -182,6 +184,13 @@ def fit_sack(
     mean of a smooth crown then swings by 2 mm, and at a fixed 0.5 mm scale half the crown
     counted as dents, the fit hugging the noise's upper side. Scaled, the stereo sacks of
     used series 22000 within 5 mm and 2 deg went from 55% to 75%: docs/bags.md, step 4.)
+    Likewise the residuals' scale ``noise`` is never below ``depth_noise``, nor ``reach``
+    below ``REACH_NOISE`` times it. At a fixed 2 mm a stereo camera's residuals outweighed
+    the shape priors and the support plane by ``(depth_noise / 2 mm)^2`` (at 8 mm the seam
+    plane came off the plane by up to 2 mm, where it holds within 0.4), and a fixed 15 mm
+    reach cut the noise at 2 sigma, more on the side the fit is off to, which holds a fit
+    near where it started (session 36: used stereo sacks within 5 mm and 2 deg, series
+    46000 77% -> 83%, 45000 85% -> 87%).
 
     On 30 synthetic scenes (all deformations, `benchmarks/bags/diagnose.py`) the bags within
     5 mm and 2 deg went from 69% with Huber weights on both sides to 91%; with dents alone,
@@ -195,6 +204,7 @@ def fit_sack(
     _, nbrs = cKDTree(obs).query(obs, min(neighbours, len(obs)))
     nbrs = nbrs.reshape(len(obs), -1)
     dent_scale = max(dent_scale, depth_noise / np.sqrt(nbrs.shape[1]))
+    noise, reach = max(noise, depth_noise), max(reach, REACH_NOISE * depth_noise)
     used = 0
     for it in range(iterations):
         b = obs @ T[:3, :3].T + T[:3, 3]
