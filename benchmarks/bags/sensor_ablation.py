@@ -80,6 +80,24 @@ def table(rows: list[tuple[str, dict]]) -> list[str]:
     return lines
 
 
+def distance_table(rows: list[tuple[str, dict]]) -> list[str]:
+    """The fraction of the visible packages within 5 mm and 2 deg, by the camera's distance
+    to them (``bm_bags``' bins, metres; visible packages in brackets): which effect costs
+    the far packages their accuracy."""
+    bins = list(rows[0][1]["by_distance"])
+    lines = [
+        "| effect off | " + " | ".join(f"{b} m" for b in bins) + " |",
+        "|---|" + "---|" * len(bins),
+    ]
+    for e, r in rows:
+        cells = [
+            f"{w / v:.3f} ({v})" if v else "- (0)"
+            for v, _, w in (r["by_distance"][b] for b in bins)
+        ]
+        lines.append(f"| {e} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sensor", default="stereo")
@@ -114,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         "`benchmarks/bags/sensor_ablation.py` (ICP, the default `locate`).",
         "",
     ]
-    text = "\n".join(head + table(rows)) + "\n"
+    by_distance = ["", "Within 5 mm and 2 deg of the visible, by the camera's distance:", ""]
+    text = "\n".join(head + table(rows) + by_distance + distance_table(rows)) + "\n"
     print(text)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -221,5 +221,8 @@ def test_sensor_ablation_renders_the_same_scenes_with_one_effect_off(capsys):
     assert full["visible_bags"] == quiet["visible_bags"] > 0
     assert quiet["position_mm_median"] < full["position_mm_median"]  # 1.5 against 2.9 mm
     assert len(ab.table(rows)) == 4
+    by_distance = ab.distance_table(rows)
+    assert len(by_distance) == 4 and by_distance[2].startswith("| full | ")
+    assert by_distance[0].count(" m |") == len(full["by_distance"])
     assert ab.main(["--effects", "full,bogus"]) == 2
     assert "unknown effect(s) ['bogus']" in capsys.readouterr().err
