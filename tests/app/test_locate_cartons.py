@@ -682,6 +682,26 @@ def test_a_deck_seen_only_between_the_cartons_is_searched():
 
 
 @pytest.mark.slow
+def test_the_deck_out_of_sight_under_the_tall_cartons_is_searched():
+    """Held-out stereo carton scene 47021 (traced after its run): four 0.50 x 0.30 x 0.30
+    cartons and a 0.60 x 0.40 x 0.25 one 1.35 m from the camera, the deck out of sight. The
+    floor scored as a support, and the deck, inferred 0.30 m under the tops, lies 10 cm over
+    it: nearer than half a carton's height, it was taken for the floor itself and not
+    searched. The plane 0.25 m under the tops was, and two of the four tall cartons were
+    missed. The deck is searched too, and holds all five."""
+    from bagreg.app.support import choose_support
+
+    scene, res = _located(47021, "cartons", "stereo")
+    for i in (0, 2, 3, 4):  # 92-96% in view (1 is 40%)
+        _one_within(scene, res, scene.bags[i], 0.15, 0.01)
+    # the plane chosen is the floor: the cartons' bottoms (on the deck) stand 0.12 m over it
+    pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
+    sp = choose_support(pts[np.isfinite(pts).all(axis=1)], [0.30, 0.25], flat_tops=True)
+    T = np.linalg.inv(scene.T_base_camera) @ scene.T_base_world @ scene.bags[3].T_world_bag
+    assert 0.08 < sp.normal @ T[:3, 3] + sp.offset < 0.16
+
+
+@pytest.mark.slow
 def test_a_cut_cartons_sides_are_edges_facing_depth():
     """Held-out stereo carton scene 46040 (traced after its run): a 0.30 x 0.25 carton cut
     by the frame's border 1.34 m from the camera, 59% of it in view, a dark label on its

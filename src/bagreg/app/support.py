@@ -90,6 +90,15 @@ SIDES_REACH = 0.3
 #: full layer sees only its tops; one far up sees the floor and the tops, the deck between
 #: touching cartons lost in its noise) and inferred a template's height under the tops
 MIN_SUPPORT_SCORE = 0.02
+#: ``choose_support(flat_tops=True)``: a plane inferred a template's height under the tops
+#: is searched besides a chosen plane in view only this far from it or more (metres); nearer
+#: it is that plane itself, 1-2 cm off where the cartons lean. Until session 36 half the
+#: smaller template's height, which is more than a deck stands over the floor (0.10-0.15 m)
+#: where the cartons are 0.25 m or more tall: from 1.35 m, the deck out of sight and the
+#: floor chosen (0.021), the deck inferred 0.30 m under 0.30 m cartons' tops 10 cm over the
+#: floor was not searched, and two of four such cartons were missed (stereo carton scene
+#: 47021, traced after its held-out run)
+INFERRED_APART = 0.05
 #: where no plane holds sacks, the 1 cm height bins' lesser peaks holding this fraction of
 #: the points are tried as their support (``choose_support``) ...
 WEAK_PLANE_FRACTION = 0.003
@@ -662,8 +671,8 @@ def choose_support(
         # scene 29023, 3.1 m up: the deck showed 0.2% of the points a centimetre, no peak;
         # the floor scored 0.03 and the cartons were searched on it alone). Inferred under the
         # highest flat plane, never under the farthest plane in view, and searched where it
-        # scores better than the chosen plane and lies half a template's height or more from
-        # it (``find_cartons`` keeps the one holding most; nearer, it is the chosen deck
+        # scores better than the chosen plane and lies ``INFERRED_APART`` or more from it
+        # (``find_cartons`` keeps the one holding most; nearer, it is the chosen deck
         # itself, 1-2 cm off where the cartons lean: 13 of the 60 stereo carton scenes of
         # 30000, each a search slower for nothing). Each template's height under the tops
         # is a rival of its own: of a 0.15 m and a
@@ -676,7 +685,7 @@ def choose_support(
             n, d = planes[k]
             _, _, under = inferred(k)
             for v_offset, v_score in sorted(under, key=lambda o: -o[1]):
-                other = abs(v_offset - planes[j][1]) >= 0.5 * min(heights)
+                other = abs(v_offset - planes[j][1]) >= INFERRED_APART
                 if v_offset <= far and v_score > scores[j] and other and apart_offset(v_offset):
                     rivals.append(
                         SupportPlane(n, v_offset, v_score, cands + under, inferred_from=d)
