@@ -242,7 +242,24 @@ def _score_at_ref(cand, fp, hm, top, edge, view=None):
     return float(np.sort(sides)[:2].mean() - FILL_WEIGHT * (1.0 - t.sum() / val.sum()))
 
 
-def _outline_ref(cand, fp, hm, dips, band, view=None, facing_depth=False):
+def _faces_ref(cand, hm, dips, band, r, c, di, dj, cells):
+    """``kernels._facing`` over the whole map: the first cell with depth within ``cells``
+    beyond ``(r, c)`` toward ``(di, dj)`` is off the top; none that far faces for ``cells``
+    > 1; the map's border does not."""
+    R, C = hm.height.shape
+    for k in range(1, cells + 1):
+        rr, cc = r + k * di, c + k * dj
+        if not (0 <= rr < R and 0 <= cc < C):
+            return False
+        h = hm.height[rr, cc]
+        if np.isfinite(h):
+            xy = hm.origin + (np.array([cc, rr]) + 0.5) * hm.cell
+            on_top = abs(h - cand.top_height(xy[None])[0]) <= band and not dips[rr, cc]
+            return not on_top
+    return cells > 1
+
+
+def _outline_ref(cand, fp, hm, dips, band, view=None, facing_depth=False, facing_cells=1):
     w = window(hm, cand.x, cand.y, np.hypot(fp.length, fp.width) / 2 + 2 * OUTLINE_REACH)
     none = np.zeros((0, 2))
     if min(w.shape) < 3:
@@ -270,7 +287,15 @@ def _outline_ref(cand, fp, hm, dips, band, view=None, facing_depth=False):
             if seen is not None:
                 edge &= np.roll(seen, -step, axis=axis)
             if facing_depth:  # from the top seen, not a hole taken as top
-                edge &= np.roll(depth, -step, axis=axis) & own
+                edge &= own
+                if facing_cells == 1:
+                    edge &= np.roll(depth, -step, axis=axis)
+                else:  # the first depth within reach beyond is off the top, or none
+                    d = (step, 0) if axis == 0 else (0, step)
+                    r0, c0 = w.index[0].start, w.index[1].start
+                    for i, j in zip(*np.nonzero(edge), strict=True):
+                        args = (cand, hm, dips, band, r0 + i, c0 + j, *d, facing_cells)
+                        edge[i, j] = _faces_ref(*args)
             border = [slice(None), slice(None)]
             border[axis] = slice(-1, None) if step > 0 else slice(0, 1)
             edge[tuple(border)] = False
@@ -345,15 +370,19 @@ def test_own_score_is_score_at_on_the_own_top(rng, with_view):
 
 
 @pytest.mark.parametrize("with_view", [False, True])
-@pytest.mark.parametrize("facing_depth", [False, True])
-def test_outline_points_are_the_whole_map_expressions(rng, with_view, facing_depth):
+@pytest.mark.parametrize("facing", [None, 0.0, 0.15])
+def test_outline_points_are_the_whole_map_expressions(rng, with_view, facing):
+    """``facing``: None, every edge; 0, the edges of the top seen whose next cell has depth
+    off the top; 0.15 m, whose first depth within that far is off the top (or none is)."""
     hm, fp, poses, view = _pallet(rng)
     dips = np.zeros(hm.height.shape, dtype=bool)
     view = view if with_view else None
+    facing_depth = facing is not None
+    cells = max(1, round((facing or 0.0) / hm.cell))
     total = 0
     for cand in _candidates(rng, poses):
-        want = _outline_ref(cand, fp, hm, dips, 0.015, view, facing_depth)
-        got = outline_points(cand, fp, hm, dips, 0.015, view, facing_depth)
+        want = _outline_ref(cand, fp, hm, dips, 0.015, view, facing_depth, cells)
+        got = outline_points(cand, fp, hm, dips, 0.015, view, facing_depth, facing or 0.0)
         np.testing.assert_array_equal(got, want)
         total += len(got)
     assert total > 1000
