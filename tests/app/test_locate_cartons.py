@@ -702,6 +702,21 @@ def test_the_deck_out_of_sight_under_the_tall_cartons_is_searched():
 
 
 @pytest.mark.slow
+def test_a_peak_of_heights_beside_the_floor_is_no_deck():
+    """Held-out structured-light mixed scene 48052 (traced after its run): a camera 1.3 m
+    over a sugar sack and three 0.35 x 0.25 x 0.20 cartons cut by the frame's border. A
+    lesser peak of the heights 1.8 cm over the floor, the sack's crown a carton's height
+    over it, scored best and was searched as a deck: its search held two "cartons" on the
+    crown, more than the deck's one, and both were reported (confidence 0.93 and 0.89), the
+    sack and the real carton lost. A peak that near a plane in view is that plane: the sack
+    and the carton 77% in view are found, nothing else."""
+    scene, res = _located(48052, "mixed", "structured_light")
+    for i in (0, 3):
+        _one_within(scene, res, scene.bags[i], 0.15, 0.01)
+    assert len(res.bags) == 2
+
+
+@pytest.mark.slow
 def test_a_cut_cartons_sides_are_edges_facing_depth():
     """Held-out stereo carton scene 46040 (traced after its run): a 0.30 x 0.25 carton cut
     by the frame's border 1.34 m from the camera, 59% of it in view, a dark label on its

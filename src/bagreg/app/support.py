@@ -661,9 +661,18 @@ def choose_support(
         # and two feed sacks, the deck showing only between them, saw the sacks' crowns 7
         # cm over it as the nearest plane that scores (0.012); the deck, a lesser peak,
         # scored 0.098, and was never searched: seven cartons were lost and a sack reported
-        # as a carton (mixed stereo scene 46057, traced after its held-out run)
+        # as a carton (mixed stereo scene 46057, traced after its held-out run). Never one
+        # within ``INFERRED_APART`` of a plane in view: that is the plane seen again (held-out
+        # structured-light mixed 48052, 1.3 m up: a peak 1.8 cm over the floor scored 0.26,
+        # a sugar sack's crown a carton's height over it, and was searched; its search held
+        # two 0.35 x 0.25 "cartons" on the crown, more than the deck's, and both were
+        # reported, the sack and two real cartons lost)
         deck = _deck_in_noise(sub, lesser, planes[-1], scores[j], heights, 1.0, flattest)
-        if deck is not None and apart_offset(deck.offset):
+        if (
+            deck is not None
+            and apart_offset(deck.offset)
+            and all(abs(deck.offset - d) >= INFERRED_APART for _, d in planes)
+        ):
             rivals.append(deck._replace(candidates=cands))
     if flat_tops and best >= MIN_SUPPORT_SCORE:
         # a deck out of sight under the tops, though a plane in view scores: the floor holds
