@@ -97,7 +97,8 @@ MIN_SUPPORT_SCORE = 0.02
 #: where the cartons are 0.25 m or more tall: from 1.35 m, the deck out of sight and the
 #: floor chosen (0.021), the deck inferred 0.30 m under 0.30 m cartons' tops 10 cm over the
 #: floor was not searched, and two of four such cartons were missed (stereo carton scene
-#: 47021, traced after its held-out run)
+#: 47021, traced after its held-out run). A lesser peak of the heights that near a plane in
+#: view is that plane seen again, and no deck rival either (mixed scene 48052)
 INFERRED_APART = 0.05
 #: where no plane holds sacks, the 1 cm height bins' lesser peaks holding this fraction of
 #: the points are tried as their support (``choose_support``) ...
