@@ -333,6 +333,45 @@ def test_a_sack_passing_through_a_located_carton_is_rejected():
     assert _through_cartons([into], sack, [], names) == ([into], [])  # no carton located
 
 
+def test_a_carton_on_a_sacks_spot_on_the_same_layer_is_one_package():
+    from bagreg.app.mixed import _one_spot
+    from bagreg.app.results import LocatedBag
+    from bagreg.app.templates import parse_templates
+
+    sack, box = parse_templates("rice_50kg,box:0.30x0.20x0.15")
+    names = {sack.name: sack, box.name: box}
+
+    def bag(template, x, y, z, conf, id_):
+        T = np.eye(4)
+        T[:3, 3] = (x, y, z)
+        return LocatedBag(id_, T, T[:3, 3], np.array([0, 0, -1.0]), conf, 0.001, 500, template)
+
+    rice = bag(sack.name, 0.0, 0.0, 0.30, 0.98, 0)
+    inside = bag(box.name, 0.1, 0.1, 0.30, 0.86, 1)  # on the deck, inside the sack's outline
+    on_top = bag(box.name, 0.0, 0.0, 0.30 + sack.height, 0.95, 2)  # stacked on the sack
+    beside = bag(box.name, (sack.length + box.length) / 2 - 0.04, 0.0, 0.30, 0.9, 3)  # touching
+    kept, out = _one_spot([rice, inside, on_top, beside], names)
+    assert [b.id for b in kept] == [0, 2, 3]
+    assert [(r.instance, r.check) for r in out] == [(1, "overlap")]
+    assert f"on the spot of the {sack.name} located at (0.000, 0.000, 0.300)" in out[0].reason
+    # the better-supported of the two is kept: here the carton
+    kept, out = _one_spot([rice._replace(confidence=0.5), inside], names)
+    assert [b.id for b in kept] == [1] and [r.instance for r in out] == [0]
+
+
+@pytest.mark.slow
+def test_a_carton_carved_from_a_sacks_crown_beside_the_sack_is_not_reported():
+    """Held-out stereo mixed scene 50027 (traced after its run): a rice sack's flat crown,
+    0.15 m over the deck, held a 0.30 x 0.20 x 0.15 "carton" (confidence 0.86) reported
+    inside the sack's footprint beside the sack itself (0.98), 0.6 m from any such carton.
+    Both stand on the deck on one spot: the sack is kept, and the three real cartons."""
+    scene, res = _located(50027, "mixed", "stereo")
+    for i in (0, 2, 3, 4):  # 78-96% in view
+        _one_within(scene, res, scene.bags[i], 0.15, 0.005)
+    assert len(res.bags) == 4
+    assert "overlap" in [r.check for r in res.rejected]
+
+
 def test_locate_rejects_a_sack_fitted_through_a_carton_it_located(monkeypatch):
     """The sack of the parametric-model test above, and a carton "located" across its end
     (the carton search replaced by one that returns it): the sack's fit passes through the
