@@ -9,7 +9,8 @@
    left, on the cartons' support plane where cartons were found on it (the same deck), and
    where two templates fitted the same package, the better-supported fit (inlier fraction
    times coverage) is kept and the other reported as a duplicate; a fit that would pass
-   through a located carton is rejected (``overlap``);
+   through a located carton is rejected (``overlap``), and of a carton and another package
+   standing on one spot of one layer (``SAME_SPOT``), the better-supported is kept;
 4. the pick order is ``locate``'s (top layer first, then nearest the base), and the settings
    used (templates, ROI, support plane) are echoed in the result.
 """
