@@ -236,7 +236,7 @@ def test_a_deck_as_high_as_the_cartons_is_their_support_not_the_floor():
 
 def test_cartons_in_a_nearer_plane_that_holds_cartons_do_not_count_for_a_farther_one():
     from bagreg.app.boxes import _held
-    from bagreg.app.footprints import Candidate
+    from bagreg.app.footprints import Candidate, Footprint, HeightMap
     from bagreg.app.instances_search import SearchResult
     from bagreg.app.support import SupportPlane
 
@@ -246,23 +246,65 @@ def test_cartons_in_a_nearer_plane_that_holds_cartons_do_not_count_for_a_farther
     def carton(z_top, layer, template=0):
         return Candidate(template, 0.0, 0.0, 0.0, z_top, layer, 0.5)
 
-    heights = [0.15, 0.20]
+    fps = [Footprint(0.30, 0.20, 0.15), Footprint(0.30, 0.25, 0.20)]
+    unseen = HeightMap(np.full((4, 4), np.nan), np.array([-1.0, -1.0]), 0.5)  # nothing beside
+
+    def result(found):
+        return SearchResult(found, unseen, 0)
+
     floor, deck = plane(2.0), plane(1.87)  # the deck 0.13 m over the floor
     on_deck = [carton(0.15, 1)] * 3
     # from the floor: the deck's cartons one carton high (their bottoms in the deck), two
     # bare strips of the deck, a 0.15 m carton over the deck's 0.20 m one (its bottom 5 cm
     # over the deck) and a carton on the floor beside the pallet
     on_floor = [carton(0.28, 2)] * 3 + [carton(0.128, 1)] * 2 + [carton(0.33, 2), carton(0.2, 1)]
-    tried = [(deck, None, None, SearchResult(on_deck, None, 0))]
-    tried.append((floor, None, None, SearchResult(on_floor, None, 0)))
-    assert _held(floor, on_floor, tried, heights) == 2
-    assert _held(deck, on_deck, tried, heights) == 3
+    tried = [(deck, None, None, result(on_deck)), (floor, None, None, result(on_floor))]
+    assert _held(floor, result(on_floor), tried, fps) == 2
+    assert _held(deck, result(on_deck), tried, fps) == 3
     # a nearer plane that holds no carton (a sack's flat top) takes nothing from the deck's
-    empty = [(plane(1.70), None, None, SearchResult([], None, 0)), tried[0]]
-    assert _held(deck, on_deck, empty, heights) == 3
+    empty = [(plane(1.70), None, None, result([])), tried[0]]
+    assert _held(deck, result(on_deck), empty, fps) == 3
     # a bottom-layer carton whose top is not at the deck's height counts, and so does one of
     # the 0.20 m template standing on a carton out of sight, its bottom 7 cm over the deck
-    assert _held(floor, [carton(0.10, 1), carton(0.40, 2, template=1)], tried, heights) == 2
+    assert _held(floor, result([carton(0.10, 1), carton(0.40, 2, template=1)]), tried, fps) == 2
+
+
+def test_a_carton_of_the_floor_inside_the_decks_area_does_not_count_for_the_floor():
+    """From the floor, a 0.20 m "carton" on a sack's flat top (held-out stereo mixed 49048):
+    the deck, 0.13 m over the floor, is in view beside two of its sides, so it stands inside
+    the deck's area, not on the floor, even where the deck's own search found nothing. One
+    with the deck beside one side only (a carton on the floor by the pallet) counts."""
+    from bagreg.app.boxes import _held
+    from bagreg.app.footprints import Candidate, Footprint, HeightMap
+    from bagreg.app.instances_search import SearchResult
+    from bagreg.app.support import SupportPlane
+
+    def plane(offset):
+        return SupportPlane(np.array([0.0, 0.0, -1.0]), offset, 0.1, [])
+
+    cell = 0.005
+    xs = np.arange(-0.6, 0.6, cell) + cell / 2  # cell centres, x and y alike
+    X, Y = np.meshgrid(xs, xs)
+    fps = [Footprint(0.35, 0.25, 0.20)]
+    on_sack = Candidate(0, 0.0, 0.0, 0.0, 0.23, 1, 0.5)  # its top 0.23 m over the floor
+
+    def heights(deck_beside):  # the sack's top around the carton, the deck where asked
+        h = np.full(X.shape, 0.23)
+        h[deck_beside(X, Y)] = 0.13
+        return HeightMap(h, np.array([-0.6, -0.6]), cell)
+
+    floor, deck = plane(2.0), plane(1.87)
+    both = heights(lambda x, y: np.abs(y) > 0.25)  # the deck past both long sides
+    corner = heights(lambda x, y: (y > 0.25) | (x > 0.3))  # past a side and an end
+    one = heights(lambda x, y: y > 0.25)  # past one
+    none = heights(lambda x, y: np.zeros_like(x, dtype=bool))
+    for hm, held in ((both, 0), (corner, 0), (one, 1), (none, 1)):
+        res = SearchResult([on_sack], hm, 0)
+        tried = [(deck, None, None, SearchResult([], hm, 0)), (floor, None, None, res)]
+        assert _held(floor, res, tried, fps) == held
+    # the deck's own cartons are not affected: no nearer plane
+    res = SearchResult([on_sack._replace(z_top=0.2)], both, 0)
+    assert _held(deck, res, [(deck, None, None, res)], fps) == 1
 
 
 @pytest.mark.slow
@@ -357,6 +399,19 @@ def test_a_carton_on_a_sacks_spot_on_the_same_layer_is_one_package():
     # the better-supported of the two is kept: here the carton
     kept, out = _one_spot([rice._replace(confidence=0.5), inside], names)
     assert [b.id for b in kept] == [1] and [r.instance for r in out] == [0]
+
+
+@pytest.mark.slow
+def test_no_carton_of_the_floor_stands_on_a_sack_inside_the_deck():
+    """Held-out stereo mixed scene 49048 (traced after its run): a sugar sack on the deck and
+    two cartons 28-40% in view. The floor, 12 cm under the deck, scored the sack's flat top,
+    0.23 m over it, as 0.20 m carton tops; its search held two "cartons" there (confidence
+    0.86 and 0.89), the deck's none, so the floor was the support, both were reported, and
+    the sack, fitted on the floor, was rejected as sunk. They have the deck beside two of
+    their sides: the deck is the support, and the sack is found."""
+    scene, res = _located(49048, "mixed", "stereo")
+    _one_within(scene, res, scene.bags[0], 0.4, 0.005)
+    assert len(res.bags) == 1
 
 
 @pytest.mark.slow

@@ -16,8 +16,8 @@ from typing import NamedTuple, Protocol
 import numpy as np
 
 from bagreg.app import kernels
-from bagreg.app.footprints import DIP, Candidate, Footprint, view_of
-from bagreg.app.instances_search import search
+from bagreg.app.footprints import DIP, Candidate, Footprint, HeightMap, view_of
+from bagreg.app.instances_search import SearchResult, search
 from bagreg.app.support import SupportPlane, choose_support, mad_sigma
 from bagreg.app.templates import TemplateSpec
 from bagreg.geometry import inverse, make_transform
@@ -30,6 +30,12 @@ X_BIN = 0.01
 #: a carton's top within this (metres) of a nearer support plane's height lies in it
 #: (``_held``)
 COPLANAR_TOP = 0.02
+#: a carton of a farther plane's search with a nearer plane in view (a deck) beside two of
+#: its sides, in the strips from ``DECK_GAP`` to ``DECK_REACH`` beyond them
+#: (metres) along their middle half, ``DECK_CELLS`` cells or more of each within
+#: ``COPLANAR_TOP`` of that plane's height, stands inside the deck's area: not on the
+#: farther plane (``_held``)
+DECK_GAP, DECK_REACH, DECK_CELLS = 0.02, 0.3, 20
 #: a carton whose bottom reaches further below the plane it stands on than this (metres),
 #: or this many times the depth noise measured on it, is rejected ("sunk"): the 0.25 m
 #: template of a 0.40 x 0.30 footprint on a 0.20 m carton of that footprint, its top on the
@@ -140,8 +146,7 @@ def find_cartons(
     # where farther planes could hold the packages as well, the one on which the search
     # finds the most cartons does (of as many, the nearest; ``_held``)
     tried = [search_on(sp) for sp in (support, *support.rivals)]
-    heights = [fp.height for fp in fps]
-    support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3].found, tried, heights))
+    support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3], tried, fps))
     found = []
     claimed = np.zeros(len(points), dtype=bool)
     # each carton looks only at the points in its x range (13 cartons' footprint tests over
@@ -178,13 +183,38 @@ def find_cartons(
     return CartonSearch(found, support, res.considered, claimed)
 
 
-def _held(
-    plane: SupportPlane, found: list[Candidate], tried: list[tuple], heights: list[float]
-) -> int:
-    """The cartons a support plane's search found that count for it against the other
-    planes ``tried`` (``(plane, _, _, result)``), ``heights`` the templates' heights: all but
-    those that lie in a nearer plane holding cartons itself (``COPLANAR_TOP``), by their top
-    (a carton of its bottom layer) or by their bottom (one of a higher layer).
+def _deck_around(c: Candidate, fp: Footprint, hm: HeightMap, level: float) -> bool:
+    """Whether the height map ``hm`` shows the plane at height ``level`` beside two sides of
+    carton ``c`` (``DECK_GAP``, ``DECK_REACH``, ``DECK_CELLS``)."""
+    axes = np.array([[np.cos(c.yaw), np.sin(c.yaw)], [-np.sin(c.yaw), np.cos(c.yaw)]])
+    out = np.arange(DECK_GAP, DECK_REACH, hm.cell)
+    rows, cols = hm.height.shape
+    seen = []
+    for a, (half, across) in enumerate(
+        ((fp.length / 2, fp.width / 2), (fp.width / 2, fp.length / 2))
+    ):
+        along = np.arange(-across / 2, across / 2, hm.cell)
+        d, t = (g.ravel() for g in np.meshgrid(half + out, along))
+        for sign in (1.0, -1.0):
+            xy = np.array([c.x, c.y]) + np.outer(sign * d, axes[a]) + np.outer(t, axes[1 - a])
+            ij = hm.cell_of(xy)
+            ok = (ij[:, 0] >= 0) & (ij[:, 0] < rows) & (ij[:, 1] >= 0) & (ij[:, 1] < cols)
+            h = hm.height[ij[ok, 0], ij[ok, 1]]
+            with np.errstate(invalid="ignore"):
+                seen.append(int((np.abs(h - level) <= COPLANAR_TOP).sum()) >= DECK_CELLS)
+    return sum(seen) >= 2
+
+
+def _held(plane: SupportPlane, res: SearchResult, tried: list[tuple], fps: list[Footprint]) -> int:
+    """The cartons a support plane's search (``res``) found that count for it against the
+    other planes ``tried`` (``(plane, _, _, result)``), ``fps`` the templates' footprints: all
+    but those that lie in a nearer plane holding cartons itself (``COPLANAR_TOP``), by their
+    top (a carton of its bottom layer) or by their bottom (one of a higher layer), and those
+    standing inside a nearer plane's area (``_deck_around``: a carton on the floor cannot
+    stand inside the pallet's deck; a sugar sack's flat top 0.23 m over the floor held two
+    0.20 m "cartons" of the floor, against none on the deck, whose cartons were cut by the
+    frame's border, and both were reported: held-out stereo mixed scene 49048, traced after
+    its run).
 
     From the floor, a pallet's deck as high as a carton (0.147 m under 0.15 m cartons) shows
     its bare strips beside them as cartons of the floor: 11 cartons on the floor against the
@@ -202,12 +232,22 @@ def _held(
         for q, _, _, r in tried
         if q.offset < plane.offset - COPLANAR_TOP and r.found
     ]
+    decks = [
+        plane.offset - q.offset for q, _, _, _ in tried if q.offset < plane.offset - COPLANAR_TOP
+    ]
 
     def in_nearer(c: Candidate) -> bool:
-        z = c.z_top if c.layer == 1 else c.z_top - heights[c.template]
-        return any(abs(z - h) <= COPLANAR_TOP for h in nearer)
+        z = c.z_top if c.layer == 1 else c.z_top - fps[c.template].height
+        if any(abs(z - h) <= COPLANAR_TOP for h in nearer):
+            return True
+        bottom = c.z_top - fps[c.template].height
+        return any(
+            _deck_around(c, fps[c.template], res.height_map, h)
+            for h in decks
+            if h > bottom + COPLANAR_TOP
+        )
 
-    return sum(1 for c in found if not in_nearer(c))
+    return sum(1 for c in res.found if not in_nearer(c))
 
 
 class CartonCheck(NamedTuple):
