@@ -227,20 +227,20 @@ def _held(plane: SupportPlane, res: SearchResult, tried: list[tuple], fps: list[
     as a second layer) and two wrong ones, a 0.20 m carton on the floor where a sack lies on
     the deck and a 0.15 m one over the deck's 0.20 m carton, and was chosen (held-out
     structured-light mixed scene 33015)."""
-    nearer = [
-        plane.offset - q.offset
+    # the nearer planes' heights over this one, and whether each one's search found cartons
+    above = [
+        (plane.offset - q.offset, bool(r.found))
         for q, _, _, r in tried
-        if q.offset < plane.offset - COPLANAR_TOP and r.found
+        if q.offset < plane.offset - COPLANAR_TOP
     ]
-    decks = [
-        plane.offset - q.offset for q, _, _, _ in tried if q.offset < plane.offset - COPLANAR_TOP
-    ]
+    nearer = [h for h, holds in above if holds]
+    decks = [h for h, _ in above]
 
     def in_nearer(c: Candidate) -> bool:
-        z = c.z_top if c.layer == 1 else c.z_top - fps[c.template].height
+        bottom = c.z_top - fps[c.template].height
+        z = c.z_top if c.layer == 1 else bottom
         if any(abs(z - h) <= COPLANAR_TOP for h in nearer):
             return True
-        bottom = c.z_top - fps[c.template].height
         return any(
             _deck_around(c, fps[c.template], res.height_map, h)
             for h in decks

@@ -50,26 +50,34 @@ FREE_SPACE_POINTS = 100_000
 SAME_SPOT, FOOTPRINT_SHRINK = 0.5, 0.05
 
 
+def _better_supported(bags: list, clash: Any, check: str) -> tuple[list, list]:
+    """``(kept, rejected)``: ``bags`` taken by confidence times coverage, the larger first,
+    each kept unless ``clash(b, k)`` gives a reason against a bag ``k`` kept before it (then
+    rejected with that reason and ``check``)."""
+    from bagreg.app.results import Rejected
+
+    kept, out = [], []
+    for b in sorted(bags, key=lambda b: -b.confidence * b.coverage):
+        reason = next((r for k in kept if (r := clash(b, k))), None)
+        if reason is None:
+            kept.append(b)
+        else:
+            out.append(Rejected(b.id, b.num_points, b.confidence, reason, check, b.T_frame_bag))
+    return kept, out
+
+
 def _dedupe(bags: list, specs: dict[str, TemplateSpec]) -> tuple[list, list]:
     """``(kept, duplicates)``: of packages of different templates fitted at the same place,
     the one with the larger confidence times coverage is kept."""
-    from bagreg.app.results import Rejected
 
-    kept, dup = [], []
-    for b in sorted(bags, key=lambda b: -b.confidence * b.coverage):
-        s = specs[b.template]
-        for k in kept:
-            t = specs[k.template]
-            near = SAME_PACKAGE * min(np.hypot(s.length, s.width), np.hypot(t.length, t.width))
-            if np.linalg.norm(b.T_frame_bag[:3, 3] - k.T_frame_bag[:3, 3]) < near:
-                reason = f"a second fit of a package explained better by {k.template}"
-                dup.append(
-                    Rejected(b.id, b.num_points, b.confidence, reason, "duplicate", b.T_frame_bag)
-                )
-                break
-        else:
-            kept.append(b)
-    return kept, dup
+    def clash(b: Any, k: Any) -> str | None:
+        s, t = specs[b.template], specs[k.template]
+        near = SAME_PACKAGE * min(np.hypot(s.length, s.width), np.hypot(t.length, t.width))
+        if np.linalg.norm(b.T_frame_bag[:3, 3] - k.T_frame_bag[:3, 3]) < near:
+            return f"a second fit of a package explained better by {k.template}"
+        return None
+
+    return _better_supported(bags, clash, "duplicate")
 
 
 def _inside(points: np.ndarray, carton: Any, spec: TemplateSpec) -> np.ndarray:
@@ -127,30 +135,21 @@ def _one_spot(bags: list, specs: dict[str, TemplateSpec]) -> tuple[list, list]:
     """``(kept, rejected)``: of a carton and a package of another kind located on one spot
     (``SAME_SPOT`` of the carton's footprint inside the other's, on one layer), the one with
     the larger confidence times coverage is kept."""
-    from bagreg.app.results import Rejected
 
-    order = sorted(bags, key=lambda b: -b.confidence * b.coverage)
-    kept, out = [], []
-    for b in order:
-        s = specs[b.template]
-        clash = None
-        for k in kept:
-            t = specs[k.template]
-            if (s.kind == "box") == (t.kind == "box"):
-                continue
-            carton, cs, other, os_ = (b, s, k, t) if s.kind == "box" else (k, t, b, s)
-            if _footprint_inside(carton, cs, other, os_) >= SAME_SPOT:
-                clash = k
-                break
-        if clash is None:
-            kept.append(b)
-            continue
-        x, y, z = clash.T_frame_bag[:3, 3]
-        reason = (
-            f"it stands on the spot of the {clash.template} located at ({x:.3f}, {y:.3f}, "
+    def clash(b: Any, k: Any) -> str | None:
+        s, t = specs[b.template], specs[k.template]
+        if (s.kind == "box") == (t.kind == "box"):
+            return None
+        carton, cs, other, os_ = (b, s, k, t) if s.kind == "box" else (k, t, b, s)
+        if _footprint_inside(carton, cs, other, os_) < SAME_SPOT:
+            return None
+        x, y, z = k.T_frame_bag[:3, 3]
+        return (
+            f"it stands on the spot of the {k.template} located at ({x:.3f}, {y:.3f}, "
             f"{z:.3f}), which the points support better"
         )
-        out.append(Rejected(b.id, b.num_points, b.confidence, reason, "overlap", b.T_frame_bag))
+
+    kept, out = _better_supported(bags, clash, "overlap")
     return [b for b in bags if any(b is k for k in kept)], out
 
 
