@@ -868,3 +868,22 @@ def test_a_cut_cartons_side_past_an_occlusion_shadow_faces_depth():
     carton was lost. Depth further on (``CUT_FACING_REACH``), off the top, counts."""
     scene, res = _located(46019, "cartons", "stereo")
     _one_within(scene, res, scene.bags[0], 0.1, 0.01)
+
+
+@pytest.mark.slow
+def test_the_trace_script_shows_the_search_near_a_package(capsys, monkeypatch):
+    """``scripts/trace_search.py`` on stereo carton scene 52031 (traced in session 38): the
+    0.30 x 0.20 carton asked for, the starts examined near it with what became of them, the
+    decision there, and what ``locate`` reported against the truths."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "trace_search.py"
+    monkeypatch.setattr(sys, "argv", [str(script), "cartons", "stereo", "52031", "--ids", "1"])
+    runpy.run_path(str(script), run_name="__main__")
+    out = capsys.readouterr().out
+    assert "== 1 box:0.30x0.20x0.15" in out
+    near = out.split("== 1 box:0.30x0.20x0.15")[1].split("reported:")[0]
+    assert near.count(" start t") >= 5 and "   found    t" in near
+    assert out.split("reported:")[1].count(" mm") >= 12

@@ -209,3 +209,35 @@ def test_the_outline_facing_depth_leaves_out_the_edges_beside_dropouts():
     facing = by_side(outline_points(start, fp, hm, dip_mask(hm), 0.015, facing_depth=True))
     assert every[0] > 20 and facing[0] == 0
     assert facing[1:] == every[1:] and min(facing[1:]) > 20
+
+
+def test_the_search_traces_what_it_did_with_its_candidates_and_nothing_else(monkeypatch):
+    """With ``TRACE`` a list, a search records its footprints, each start it rejected (and
+    why) or placed, its decisions and its result; its cartons are the same as untraced."""
+    from bagreg.app import instances_search
+
+    hm, fps = _strip(3), [Footprint(L, W, H)]
+    plain = search(hm, fps, workers=1).found
+    events: list = []
+    monkeypatch.setattr(instances_search, "TRACE", events)
+    traced = search(hm, fps, workers=1).found
+    assert traced == plain
+    assert events[0][0] == "search" and events[0][1] == fps
+    assert events[-1][0] == "result" and events[-1][1].found == plain
+    kinds = [e[0] for e in events]
+    assert kinds.count("found") == 3 and "placed" in kinds
+    assert set(kinds) <= {
+        "search",
+        "outline",
+        "score",
+        "sides",
+        "placed",
+        "found",
+        "ambiguous",
+        "result",
+    }
+    for e in events:
+        if e[0] == "score":
+            assert e[2].score < instances_search.MIN_OWN_SCORE
+        if e[0] == "placed":
+            assert e[2].score >= instances_search.MIN_OWN_SCORE

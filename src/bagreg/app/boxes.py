@@ -15,7 +15,7 @@ from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from bagreg.app import kernels
+from bagreg.app import instances_search, kernels
 from bagreg.app.footprints import DIP, Candidate, Footprint, HeightMap, view_of
 from bagreg.app.instances_search import SearchResult, search
 from bagreg.app.support import SupportPlane, choose_support, mad_sigma
@@ -140,6 +140,7 @@ def find_cartons(
         T_sc = inverse(T_cs)
         pts_s = points @ T_sc[:3, :3].T + T_sc[:3, 3]
         view = None if frame is None else view_of(frame, T_cs)
+        instances_search._trace("support", T_cs)
         res = search(pts_s, fps, noise=support_noise(points, support), view=view)
         return support, T_cs, pts_s, res
 
@@ -147,6 +148,7 @@ def find_cartons(
     # finds the most cartons does (of as many, the nearest; ``_held``)
     tried = [search_on(sp) for sp in (support, *support.rivals)]
     support, T_cs, pts_s, res = max(tried, key=lambda t: _held(t[0], t[3], tried, fps))
+    instances_search._trace("chosen", T_cs)
     found = []
     claimed = np.zeros(len(points), dtype=bool)
     # each carton looks only at the points in its x range (13 cartons' footprint tests over

@@ -786,6 +786,22 @@ def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, n
     return out
 
 
+#: where a list, each search appends what it did with its candidates, as tuples: ``("search",
+#: footprints, height map)`` first; ``("outline" | "score" | "sides" | "placed", start,
+#: candidate[, side covers])`` for each start examined (rejected by its outline fit, its own
+#: score, or its outline's sides; or placed: the candidate's ``score`` is its own score);
+#: ``("found" | "ambiguous", candidate)`` for each decision; ``("result", SearchResult)``
+#: last. Positions are support-frame metres (``find_cartons`` adds ``("support",
+#: T_camera_support)`` before each search and ``("chosen", T_camera_support)`` after). For
+#: tracing a frame (``scripts/trace_search.py``); ``None`` (the default) traces nothing.
+TRACE: list | None = None
+
+
+def _trace(*event: object) -> None:
+    if TRACE is not None:
+        TRACE.append(event)
+
+
 def _points_per_cell(points: np.ndarray, hm: HeightMap) -> float:
     """How many of ``points`` a valid cell of ``hm`` (made of them) holds, on average."""
     return len(points) / max(int(np.isfinite(hm.height).sum()), 1)
@@ -820,6 +836,7 @@ def search(
     density = _points_per_cell(pts, hm)
     if density < MIN_CELL_POINTS:
         hm = height_map(pts, cell * np.sqrt(CELL_POINTS / density), tol)
+    _trace("search", list(footprints), hm)
     dips = dip_mask(hm)
     valid = np.isfinite(hm.height)
     grad = gradients(hm)
@@ -900,6 +917,7 @@ def search(
         )
         fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut, cut_insets[t])
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
+            _trace("outline", start, c)
             return None
 
         # scored against its own top: the cells within ``band`` of its fitted top plane
@@ -922,13 +940,16 @@ def search(
             if moved >= score or (near and moved >= MIN_OWN_SCORE):
                 c, score = fitted, moved
         if score < MIN_OWN_SCORE:
+            _trace("score", start, c._replace(score=score))
             return None
         if not cut:  # its outline runs along three of its sides, or around a corner
             q = outline_points(c, fp, hm, blocked, outline_band, seen)
             covers = side_cover(q, c, fp, hm, seen)
             if not outline_holds(covers, OUTLINE_SIDES) and not corner_holds(covers):
+                _trace("sides", start, c._replace(score=score), covers)
                 return None
             side_covers[c.template, c.x, c.y, c.yaw] = covers  # for ``extensions``
+        _trace("placed", start, c._replace(score=score))
         return c._replace(score=score)
 
     def start_on(t: int, x: float, y: float, yaw: float, k: int) -> Candidate:
@@ -1209,6 +1230,7 @@ def search(
             alive &= ~overlapping(
                 c, footprints[c.template], cands[:, 1], cands[:, 2], cands[:, 3], half
             )
+            _trace("ambiguous" if ambiguous else "found", c)
             if not ambiguous:
                 found.append(c)
                 claim(c)
@@ -1296,4 +1318,6 @@ def search(
             alive &= ~overlapping(
                 f, footprints[f.template], cands[:, 1], cands[:, 2], cands[:, 3], half
             )
-    return SearchResult([refit(c, found) for c in found], hm, considered)
+    out = SearchResult([refit(c, found) for c in found], hm, considered)
+    _trace("result", out)
+    return out
