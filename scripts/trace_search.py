@@ -52,10 +52,7 @@ def main() -> None:
     scene = render_scene(args.seed, SceneConfig(kind=args.kind, world="pallet"), sensor=args.sensor)
     pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
-    floor_z = None
-    if args.floor_reference:
-        calibration = np.random.default_rng([20261221, args.seed])
-        floor_z = scene.floor_z + calibration.normal(0.0, bm_bags.FLOOR_CALIBRATION_STD)
+    floor_z = bm_bags.calibrated_floor_z(scene, args.seed) if args.floor_reference else None
     templates = list(dict.fromkeys(b.template for b in scene.bags))
     instances_search.TRACE = []
     try:

@@ -79,6 +79,13 @@ def _stage_sum(timing: dict[str, float], stage: str) -> float:
     return sum(vals) if vals else float("nan")
 
 
+def calibrated_floor_z(scene, seed: int) -> float:
+    """The floor's height a cell calibrated for scene ``seed``: the scene's own, off by a draw
+    of ``FLOOR_CALIBRATION_STD`` made once per scene (the same in every script)."""
+    calibration = np.random.default_rng([20261221, seed])
+    return scene.floor_z + calibration.normal(0.0, FLOOR_CALIBRATION_STD)
+
+
 def _distance_bin(d: float) -> str:
     """The ``DISTANCE_BINS`` range (metres, ``"lo-hi"``) distance ``d`` falls in."""
     edges = (0.0, *DISTANCE_BINS, np.inf)
@@ -140,10 +147,7 @@ def run(
         names = [_template_name(t) for t in templates]
         hit, within = set(), set()
         rejected_near: dict[int, list] = {}  # truth id -> the rejected fits of its template
-        floor_z = None
-        if floor_reference:
-            calibration = np.random.default_rng([20261221, seed])
-            floor_z = scene.floor_z + calibration.normal(0.0, FLOOR_CALIBRATION_STD)
+        floor_z = calibrated_floor_z(scene, seed) if floor_reference else None
         t = time.perf_counter()
         try:
             res = locate(

@@ -62,10 +62,7 @@ def carton_errors(seed: int, kind: str, sensor: str, floor_reference: bool) -> l
     scene = render_scene(seed, SceneConfig(kind=kind, world="pallet"), sensor=sensor)
     pts = depth_to_points(scene.depth, scene.intrinsics).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
-    floor_z = None
-    if floor_reference:  # as bm_bags draws it: the same calibration error for the scene
-        calibration = np.random.default_rng([20261221, seed])
-        floor_z = scene.floor_z + calibration.normal(0.0, bm_bags.FLOOR_CALIBRATION_STD)
+    floor_z = bm_bags.calibrated_floor_z(scene, seed) if floor_reference else None
     templates = list(dict.fromkeys(b.template for b in scene.bags))
     cfg = LocateConfig(method="icp", split=True, floor_z=floor_z)
     res = locate(pts, ",".join(templates), scene.T_base_camera, cfg)

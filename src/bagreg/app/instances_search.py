@@ -942,15 +942,16 @@ def search(
         if score < MIN_OWN_SCORE:
             _trace("score", start, c._replace(score=score))
             return None
+        c = c._replace(score=score)
         if not cut:  # its outline runs along three of its sides, or around a corner
             q = outline_points(c, fp, hm, blocked, outline_band, seen)
             covers = side_cover(q, c, fp, hm, seen)
             if not outline_holds(covers, OUTLINE_SIDES) and not corner_holds(covers):
-                _trace("sides", start, c._replace(score=score), covers)
+                _trace("sides", start, c, covers)
                 return None
             side_covers[c.template, c.x, c.y, c.yaw] = covers  # for ``extensions``
-        _trace("placed", start, c._replace(score=score))
-        return c._replace(score=score)
+        _trace("placed", start, c)
+        return c
 
     def start_on(t: int, x: float, y: float, yaw: float, k: int) -> Candidate:
         """A start for template ``t`` at ``(x, y, yaw)`` on its layer ``k``'s top."""
