@@ -4,7 +4,9 @@
                                              [--modes infer_bf16,infer_fp32,train_bf16,train_fp32]
 
 For the ``cpu`` and ``paper`` presets at 1024 points: one-pair inference latency with 6
-iterations (bf16 autocast, and fp32), training throughput (pairs/s, 2 iterations with
+iterations (bf16 autocast, and fp32; ``register``: the shipped ``dcdnet`` weights, a ``cpu``
+preset, through ``DCDNet().register`` on two 1024-point clouds, normalising and sampling
+included, as #16's 80 ms target is stated), training throughput (pairs/s, 2 iterations with
 gradients, batch 16 for cpu and 4 for paper; bf16 autocast, and fp32), peak resident memory
 of each measurement (each runs in its own process), and the achieved fraction of the bf16 and
 fp32 matmul peak measured in the same run (FLOPs counted by torch's FlopCounterMode). The
@@ -26,12 +28,13 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from bagreg.models.precision import cpu_has_bf16
 from bagreg.provenance import git_revision
 
-MODES = ("infer_bf16", "infer_fp32", "train_bf16", "train_fp32")
+MODES = ("infer_bf16", "infer_fp32", "register", "train_bf16", "train_fp32")
 
 
 def cpu_model() -> str:
@@ -74,7 +77,30 @@ def one(preset: str, mode: str) -> dict:
     model = DCDNetAtt(DCDNetConfig.preset(preset))
     n = model.cfg.num_points
     out: dict = {"preset": preset, "mode": mode, "parameters": count_parameters(model)}
-    if mode.startswith("infer"):
+    if mode == "register":  # the shipped weights, as a user registers one pair
+        from bagreg.methods.learned import DCDNet, _load
+
+        method = DCDNet()
+        model = _load(method._weights_path(), "cpu", "dcdnet")
+        rng = np.random.default_rng(0)
+        src = rng.normal(size=(model.cfg.num_points, 3))
+        c, s = np.cos(0.4), np.sin(0.4)
+        tmpl = src @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + 0.1
+
+        def run():
+            method.register(src, tmpl)
+
+        out["parameters"] = count_parameters(model)
+        run()
+        times = []
+        for _ in range(7):
+            t = time.perf_counter()
+            run()
+            times.append(time.perf_counter() - t)
+        out["latency_ms"] = statistics.median(times) * 1000
+        out["gflop"] = count_flops(run) / 1e9
+        out["gflop_per_s"] = out["gflop"] / (out["latency_ms"] / 1000)
+    elif mode.startswith("infer"):
         bf16 = mode == "infer_bf16"
         model.eval()
         x, y = torch.randn(1, n, 3), torch.randn(1, n, 3)
@@ -136,7 +162,7 @@ def main() -> None:
     ap.add_argument("--one", nargs=2, metavar=("PRESET", "MODE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     native = cpu_has_bf16()
-    default = MODES if native else tuple(m for m in MODES if m.endswith("fp32"))
+    default = MODES if native else tuple(m for m in MODES if "bf16" not in m)
     presets = args.presets.split(",")
     modes = args.modes.split(",") if args.modes else list(default)
     for bad in [p for p in presets if p not in ("cpu", "paper")] + [
@@ -147,12 +173,15 @@ def main() -> None:
         print(json.dumps(one(*args.one)))
         return
     peak = {"fp32_gflop_per_s": matmul_peak(torch.float32), "bf16_gflop_per_s": None}
-    if any("bf16" in m for m in modes):  # emulated: a smaller product, or it takes minutes
+    # emulated bf16: a smaller product, or it takes minutes
+    if any("bf16" in m for m in modes) or ("register" in modes and native):
         peak["bf16_gflop_per_s"] = matmul_peak(torch.bfloat16, 2048 if native else 512, 3)
     git = git_revision()  # before this run writes its results into the tree
     rows = []
     for preset in presets:
         for mode in modes:
+            if mode == "register" and preset != "cpu":  # weights are shipped for cpu only
+                continue
             r = subprocess.run(
                 [sys.executable, __file__, "--one", preset, mode],
                 capture_output=True,
@@ -160,7 +189,8 @@ def main() -> None:
                 check=True,
             )
             row = json.loads(r.stdout.strip().splitlines()[-1])
-            ref = peak["bf16_gflop_per_s"] if "bf16" in mode else peak["fp32_gflop_per_s"]
+            bf16 = "bf16" in mode or (mode == "register" and native)  # register: use_bf16
+            ref = peak["bf16_gflop_per_s"] if bf16 else peak["fp32_gflop_per_s"]
             row["fraction_of_matmul_peak"] = row["gflop_per_s"] / ref
             rows.append(row)
             print(json.dumps(row), flush=True)

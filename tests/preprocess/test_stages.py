@@ -73,6 +73,19 @@ def test_fps_open3d_matches_reference_and_is_seeded(rng):
         farthest_point_sampling(pts, 2001)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_fps_of_every_point_picks_as_the_reference_does(rng, dtype):
+    # every point, in the reference's order to the bit (the learned methods' input order:
+    # their poses must not move), ties included
+    pts = (rng.normal(size=(400, 3)) * 37.0).astype(dtype)
+    pts[7] = pts[3]
+    for seed in (0, 5):
+        np.testing.assert_array_equal(
+            farthest_point_sampling(pts, 400, seed=seed),
+            farthest_point_sampling(pts, 400, seed=seed, backend="numpy"),
+        )
+
+
 def test_fps_covers_the_cloud_better_than_random(rng):
     pts = rng.normal(size=(3000, 3))
     idx = farthest_point_sampling(pts, 100, seed=0)
