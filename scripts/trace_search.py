@@ -104,6 +104,15 @@ def main() -> None:
                         else f" covers {[None if k is None else round(k[0], 2) for k in e[3]]}"
                     )
                     print(f"   {e[0]:8s} start {_fmt(start)} -> {_fmt(c)}{extra}")
+                elif e[0] == "swap":  # a row of two sizes tiled the other way round
+                    a, b, best, kept = e[1:]
+                    if min(np.hypot(*(xy - [c.x, c.y])) for c in (a, b)) > args.radius:
+                        continue
+                    then = "no tiling placed" if best is None else " + ".join(map(_fmt, best))
+                    print(
+                        f"   swap     {_fmt(a)} + {_fmt(b)} -> {then}"
+                        f" ({'kept' if kept else 'not kept'})"
+                    )
                 elif e[0] in ("found", "ambiguous"):
                     c = e[1]
                     if np.hypot(*(xy - [c.x, c.y])) <= args.radius:

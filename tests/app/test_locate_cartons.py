@@ -634,6 +634,24 @@ def test_a_whole_cartons_smaller_size_is_placed_on_it(seed, truths):
 
 
 @pytest.mark.slow
+def test_a_row_of_two_sizes_joined_end_to_end_is_tiled_the_way_round_that_fits():
+    """Held-out structured-light carton scene 52031 (traced after its run): 3.1 m up, a
+    0.30 x 0.20 and a 0.25 x 0.18 carton touch end to end, their gap a dip the 8.4 mm cells
+    do not show. The 0.30 x 0.20 footprint took the smaller carton first (score 0.42), the
+    smaller size then what was left of the larger: both reported 14-17 mm off, each as the
+    other's size. The row tiled the other way round (each size placed from the other's
+    outer end, ``swap_pairs``) scores more in all, and is kept."""
+    from bagreg.app import instances_search
+
+    assert instances_search.SWAP_PAIRS
+    scene, res = _located(52031, "cartons", "structured_light")
+    for i in (6, 7):
+        _one_within(scene, res, scene.bags[i], 0.1, 0.005)
+    for b in scene.bags:  # every carton with the template it is
+        _one_within(scene, res, b, 0.05, 0.01)
+
+
+@pytest.mark.slow
 def test_a_larger_size_whose_extra_in_view_is_all_its_rim_is_not_judged_by_it():
     """Held-out structured-light carton scene 45010 (traced after its run): a 0.35 x 0.25
     carton cut by the frame's border 0.98 m from the camera, 31 of its 35 cm in view. The

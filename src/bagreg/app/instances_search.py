@@ -96,6 +96,13 @@ OUTLINE_MAX_MOVE, OUTLINE_MAX_TURN, OUTLINE_MAX_INSET, OUTLINE_ROUNDS = 0.06, 20
 #: ... and its ends' and sides' insets may differ by at most this (metres): more, and it is
 #: another size's outline (the scenes' and the test pallet's sizes differ by 5 cm or more)
 OUTLINE_SIZE_TOL = 0.01
+#: a row of two sizes tiled the other way round (``search``'s ``swap_pairs``): cartons of
+#: different templates within ``SWAP_YAW`` degrees of one yaw, their centres within
+#: ``SWAP_ACROSS`` of one line along an axis and their facing sides within ``SWAP_GAP``
+SWAP_PAIRS = True
+SWAP_YAW = 4.0
+SWAP_ACROSS = 0.025
+SWAP_GAP = 0.025
 #: ... the outline is that of the cells within ``DIP`` of the top's plane (where a rounded
 #: edge facing the deck falls as far as one facing a neighbour, whose dip ends the top: the
 #: same inset all round), or this many times the frame's depth noise where that is more
@@ -790,11 +797,16 @@ def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, n
 #: footprints, height map)`` first; ``("outline" | "score" | "sides" | "placed", start,
 #: candidate[, side covers])`` for each start examined (rejected by its outline fit, its own
 #: score, or its outline's sides; or placed: the candidate's ``score`` is its own score);
-#: ``("found" | "ambiguous", candidate)`` for each decision; ``("result", SearchResult)``
-#: last. Positions are support-frame metres (``find_cartons`` adds ``("support",
+#: ``("found" | "ambiguous", candidate)`` for each decision; ``("swap", a, b, tiling or
+#: None, kept)`` for each row of two sizes tiled the other way round; ``("result",
+#: SearchResult)`` last. Positions are support-frame metres (``find_cartons`` adds ``("support",
 #: T_camera_support)`` before each search and ``("chosen", T_camera_support)`` after). For
 #: tracing a frame (``scripts/trace_search.py``); ``None`` (the default) traces nothing.
 TRACE: list | None = None
+
+
+def _total(cartons: list[Candidate]) -> float:
+    return float(sum(c.score for c in cartons))
 
 
 def _trace(*event: object) -> None:
@@ -1296,6 +1308,87 @@ def search(
             return c
         return c._replace(x=got.x, y=got.y, yaw=got.yaw)
 
+    def reclaim() -> None:  # ``blocked``: the dips and the cartons in ``found``
+        blocked[:] = dips
+        for f in found:
+            claim(f)
+
+    def in_row(a: Candidate, b: Candidate) -> tuple[np.ndarray, float, float] | None:
+        """Whole cartons ``a`` and ``b`` of two sizes in a row, end to end or side by side:
+        one yaw (``SWAP_YAW``), their centres on one line along an axis of their mean yaw
+        (``SWAP_ACROSS``), their facing sides ``SWAP_GAP`` apart. Then the unit vector from
+        ``a`` to ``b`` and the half sizes of ``a`` and ``b`` along it; else ``None``."""
+        fa, fb = footprints[a.template], footprints[b.template]
+        if b.template == a.template or b.layer != a.layer:
+            return None
+        turn = (b.yaw - a.yaw + np.pi / 2) % np.pi - np.pi / 2  # b's yaw off a's, mod a half turn
+        if np.degrees(abs(turn)) > SWAP_YAW:
+            return None
+        axes, d = _axes(a.yaw + turn / 2), np.array([b.x - a.x, b.y - a.y])
+        for axis in (0, 1):
+            ha, hb = (fa.length, fa.width)[axis] / 2, (fb.length, fb.width)[axis] / 2
+            along, across = float(d @ axes[axis]), float(d @ axes[1 - axis])
+            if abs(across) > SWAP_ACROSS or abs(abs(along) - ha - hb) > SWAP_GAP:
+                continue
+            if cut_by_view(a, fa, view) or cut_by_view(b, fb, view):
+                return None
+            return np.sign(along) * axes[axis], ha, hb
+        return None
+
+    def tile_other_way(
+        a: Candidate, b: Candidate, u: np.ndarray, ha: float, hb: float
+    ) -> list[Candidate] | None:
+        """Cartons ``a`` and ``b`` in a row (``in_row``: ``u`` from ``a`` to ``b``, their half
+        sizes along it) tiled the other way round, each size from the other's outer end,
+        placed in either order (the first claimed for the second): the two of the order
+        that scores more in all, or ``None`` where neither order places both."""
+        xy_b = np.array([a.x, a.y]) + (hb - ha) * u  # b's size from a's outer end
+        xy_a = np.array([b.x, b.y]) + (hb - ha) * u  # a's size from b's outer end
+        kept, best = found[:], None
+        found[:] = [f for f in found if f is not a and f is not b]
+        reclaim()
+        rest, without = found[:], blocked.copy()  # the others' cells claimed, not a's or b's
+        for order in ((b, xy_b, a.yaw), (a, xy_a, b.yaw)), ((a, xy_a, b.yaw), (b, xy_b, a.yaw)):
+            found[:] = rest
+            blocked[:] = without
+            got = []
+            for like, xy, yaw in order:
+                start = start_on(like.template, float(xy[0]), float(xy[1]), yaw, like.layer)
+                c = place(start, footprints[like.template], False)
+                if c is None or clashes(c):
+                    break
+                got.append(c)
+                found.append(c)
+                claim(c)
+            if len(got) == 2 and (best is None or _total(got) > _total(best)):
+                best = got
+        found[:] = kept
+        blocked[:] = without
+        claim(a)
+        claim(b)
+        return best
+
+    def swap_pairs() -> None:
+        """Of two whole cartons of different sizes found in a row with no gap between them
+        that the map shows, each may have taken part of the other: the row tiled the other
+        way round (``tile_other_way``) replaces them where its two score more in all. (A
+        0.30 x 0.20 footprint took a 0.25 x 0.18 carton it was joined to end to end, the
+        smaller size what was left of the 0.30 x 0.20 carton: both reported 14-17 mm off,
+        each as the other's size; held-out structured-light carton scene 52031, 3.1 m up.)"""
+        pairs = [(a, b) for i, a in enumerate(found) for b in found[i + 1 :]]
+        for a, b in pairs:
+            if not any(f is a for f in found) or not any(f is b for f in found):
+                continue  # one of them was swapped already
+            row = in_row(a, b)
+            if row is None:
+                continue
+            best = tile_other_way(a, b, *row)
+            swapped = best is not None and _total(best) > a.score + b.score
+            _trace("swap", a, b, best, swapped)
+            if swapped:
+                found[:] = [f for f in found if f is not a and f is not b] + best
+                reclaim()
+
     examined_at = np.zeros(len(cands), dtype=int)  # how many were found when examined
     for _ in range(PASSES):
         n_found = len(found)
@@ -1319,6 +1412,8 @@ def search(
             alive &= ~overlapping(
                 f, footprints[f.template], cands[:, 1], cands[:, 2], cands[:, 3], half
             )
+    if SWAP_PAIRS:
+        swap_pairs()
     out = SearchResult([refit(c, found) for c in found], hm, considered)
     _trace("result", out)
     return out
