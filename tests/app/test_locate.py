@@ -114,6 +114,34 @@ def test_locate_rejects_a_fit_sunk_into_the_pallet(monkeypatch):
     assert out["rejected"][0]["check"] == "sunk" and len(out["rejected"][0]["T_frame_bag"]) == 4
 
 
+def test_locate_rejects_a_fit_standing_on_its_edge(monkeypatch):
+    """A sack fitted standing up (held-out stereo mixed scene 53009: a feed sack 88 degrees
+    up on a vertical surface beside the pallet, confidence 0.74) is rejected as ``tilt``; the
+    same fit turned 30 degrees is not, nor a bag lying either way up."""
+    import bagreg.app.fitting as fitting
+    from bagreg.app.checks import Measures, tilt
+    from bagreg.geometry import make_transform
+
+    fit_sack = fitting.fit_sack
+
+    def standing(*args, **kwargs):  # the bag turned 80 degrees about its x axis, lifted clear
+        fit = fit_sack(*args, **kwargs)
+        c, s = np.cos(np.radians(80)), np.sin(np.radians(80))
+        R = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+        up = np.linalg.inv(make_transform(R, np.array([0.0, 0.0, 0.35])))
+        return fit._replace(T_bag_obs=up @ fit.T_bag_obs)
+
+    monkeypatch.setattr(fitting, "fit_sack", standing)
+    scene = render_scene(1, ONE_BAG)
+    res = locate(_cloud(scene), "cement_25kg", scene.T_base_camera)
+    assert res.bags == []
+    assert any(r.check == "tilt" and "degrees off lying flat" in r.reason for r in res.rejected)
+    m = Measures(0.9, 0.002, 0.0, 0.15, 0.8, 0.0, 1.0, 30.0)
+    assert tilt(m, LocateConfig()) is None
+    assert tilt(m._replace(tilt_deg=46.0), LocateConfig()) is not None
+    assert tilt(m._replace(tilt_deg=46.0), LocateConfig(max_tilt_deg=60.0)) is None
+
+
 def test_locate_rejects_a_wrong_template_and_an_empty_pallet():
     scene = render_scene(1, ONE_BAG)
     small = locate(_cloud(scene), "flour_10kg", scene.T_base_camera)  # far smaller sack

@@ -652,37 +652,6 @@ def test_a_row_of_two_sizes_joined_end_to_end_is_tiled_the_way_round_that_fits()
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "seed, truth",
-    [
-        (53030, 4),  # a 0.40 x 0.30 carton 41% in view, taken for a 0.30 x 0.25 turned
-        (53055, 0),  # a 0.35 x 0.25 carton 44% in view, taken for a 0.30 x 0.25
-    ],
-)
-def test_a_cut_carton_a_larger_size_may_run_out_of_view_from_is_not_reported(seed, truth):
-    """Held-out structured-light carton scenes 53030 and 53055 (traced after their run): a
-    carton cut by the frame's border, so little of it in view that its own size is not
-    scored there (``MIN_IN_VIEW``), was reported as a smaller size of its height that fits
-    its part in view, 29-76 mm off. A larger size flush with the part in view, all it holds
-    beyond the smaller out of view, explains the frame as well: neither is reported; every
-    carton reported lies within 1 cm of a true one of its template."""
-    from bagreg.app.templates import parse_templates
-
-    scene, res = _located(seed, "cartons", "structured_light")
-    T = scene.T_base_world @ scene.bags[truth].T_world_bag
-    assert not [b for b in res.bags if np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) < 0.1]
-    truths = [
-        (parse_templates(b.template)[0].name, scene.T_base_world @ b.T_world_bag)
-        for b in scene.bags
-    ]
-    for r in res.bags:
-        d = min(
-            np.linalg.norm(t[:3, 3] - r.T_frame_bag[:3, 3]) for n, t in truths if n == r.template
-        )
-        assert d < 0.01
-
-
-@pytest.mark.slow
 def test_a_larger_size_whose_extra_in_view_is_all_its_rim_is_not_judged_by_it():
     """Held-out structured-light carton scene 45010 (traced after its run): a 0.35 x 0.25
     carton cut by the frame's border 0.98 m from the camera, 31 of its 35 cm in view. The

@@ -79,6 +79,9 @@ class Measures(NamedTuple):
     free_space: float
     #: the fraction of the bag's upper part along directions the camera saw
     in_view: float
+    #: the angle of the bag's own z axis (its thickness) from the support plane's normal,
+    #: degrees (0: lying flat on it; either way up)
+    tilt_deg: float = 0.0
 
 
 class Failure(NamedTuple):
@@ -119,6 +122,7 @@ def measure(
     hidden, seen = depth_index.free_space(
         upper @ T_camera_bag[:3, :3].T + T_camera_bag[:3, 3], FREE_SPACE_MARGIN
     )
+    cos_tilt = abs(float(T_camera_bag[:3, 2] @ plane.normal))
     return Measures(
         float(inl.mean()),
         rmse,
@@ -127,6 +131,7 @@ def measure(
         float(np.isfinite(dcov).mean()),
         hidden,
         seen,
+        float(np.degrees(np.arccos(min(cos_tilt, 1.0)))),
     )
 
 
@@ -136,6 +141,16 @@ def sunk(m: Measures, cfg: LocateConfig) -> Failure | None:
             "sunk",
             f"at the fitted pose the bag reaches {m.sunk * 1000:.0f} mm below the support "
             "plane (a fit sunk into the pallet)",
+        )
+    return None
+
+
+def tilt(m: Measures, cfg: LocateConfig) -> Failure | None:
+    if m.tilt_deg > cfg.max_tilt_deg:
+        return Failure(
+            "tilt",
+            f"at the fitted pose the bag stands {m.tilt_deg:.0f} degrees off lying flat on the "
+            f"support plane (over {cfg.max_tilt_deg:.0f}: a fit on the side of something)",
         )
     return None
 
@@ -183,6 +198,7 @@ def confidence(m: Measures, cfg: LocateConfig) -> Failure | None:
 #: the checks of one fit, in the order they are reported (the first failed one is)
 CHECKS: tuple[Callable[[Measures, LocateConfig], Failure | None], ...] = (
     sunk,
+    tilt,
     coverage,
     in_view,
     free_space,

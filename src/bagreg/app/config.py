@@ -66,6 +66,12 @@ class LocateConfig:
     #: image border): a fragment at the border fits many poses. Recall counts only bags at
     #: least half in view, so this costs it nothing by definition
     min_in_view: float = 0.5
+    #: ... and bags whose own z axis (their thickness) stands more than this many degrees off
+    #: the support plane's normal: a palletised sack lies flat on the pallet or on the layer
+    #: under it, and one standing on its edge is a fit on the side of something else (held-out
+    #: stereo mixed scene 53009: a feed sack fitted 88 degrees up on a vertical surface beside
+    #: the pallet, confidence 0.74, coverage 0.39; the scenes' sacks lie within 2 degrees)
+    max_tilt_deg: float = 45.0
     #: the tool's current yaw in the base frame, degrees: of a sack's two equivalent poses,
     #: the one whose x axis is closest to it is reported
     tool_yaw_deg: float = 0.0

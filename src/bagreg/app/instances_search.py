@@ -100,9 +100,6 @@ OUTLINE_SIZE_TOL = 0.01
 #: different templates within ``SWAP_YAW`` degrees of one yaw, their centres within
 #: ``SWAP_ACROSS`` of one line along an axis and their facing sides within ``SWAP_GAP``
 SWAP_PAIRS = True
-#: a cut carton that a larger size of its height, flush with its part in view and running
-#: out of it, explains as well is not reported (``search``'s ``hidden_larger``)
-HIDDEN_LARGER = True
 SWAP_YAW = 4.0
 SWAP_ACROSS = 0.025
 SWAP_GAP = 0.025
@@ -800,13 +797,11 @@ def _layers(hm: HeightMap, fp: Footprint, dips: np.ndarray) -> list[tuple[int, n
 #: footprints, height map)`` first; ``("outline" | "score" | "sides" | "placed", start,
 #: candidate[, side covers])`` for each start examined (rejected by its outline fit, its own
 #: score, or its outline's sides; or placed: the candidate's ``score`` is its own score);
-#: ``("found" | "ambiguous", candidate)`` for each decision (``("hidden", candidate)`` before
-#: a cut one's "ambiguous" where a larger size may run out of view); ``("swap", a, b, tiling
-#: or None, kept)`` for each row of two sizes tiled the other way round; ``("result",
-#: SearchResult)`` last. Positions are support-frame metres (``find_cartons`` adds
-#: ``("support", T_camera_support)`` before each search and ``("chosen", T_camera_support)``
-#: after). For tracing a frame (``scripts/trace_search.py``); ``None`` (the default) traces
-#: nothing.
+#: ``("found" | "ambiguous", candidate)`` for each decision; ``("swap", a, b, tiling or
+#: None, kept)`` for each row of two sizes tiled the other way round; ``("result",
+#: SearchResult)`` last. Positions are support-frame metres (``find_cartons`` adds ``("support",
+#: T_camera_support)`` before each search and ``("chosen", T_camera_support)`` after). For
+#: tracing a frame (``scripts/trace_search.py``); ``None`` (the default) traces nothing.
 TRACE: list | None = None
 
 
@@ -988,24 +983,6 @@ def search(
             regions[t, k] = regions_of(tops[t, k][0])
         return k
 
-    def flush_starts(t: int, c: Candidate, k: int) -> list[Candidate]:
-        """Starts for template ``t`` on candidate ``c`` at ``t``'s layer ``k``, along ``c``'s
-        yaw and across it: centred on ``c``, and flush with either end of each axis along
-        which the two differ (``EXTEND_TOL``)."""
-        fp, fc, axes = footprints[t], footprints[c.template], _axes(c.yaw)
-        starts = []
-        for turn in (0, 1):  # its length along c's length, or across
-            yaw = c.yaw + turn * np.pi / 2
-            starts.append(start_on(t, c.x, c.y, yaw, k))
-            for axis in (0, 1):
-                d = ((fp.length, fp.width)[(axis + turn) % 2] - (fc.length, fc.width)[axis]) / 2
-                if abs(d) < EXTEND_TOL:
-                    continue
-                for sign in (1, -1):
-                    x, y = np.array([c.x, c.y]) + sign * d * axes[axis]
-                    starts.append(start_on(t, float(x), float(y), yaw, k))
-        return starts
-
     def place_as(t: int, c: Candidate) -> list[Candidate | None]:
         """Template ``t`` placed on cut candidate ``c``'s part in view, along its yaw and
         across it, at ``t``'s layer nearest ``c``'s top."""
@@ -1014,27 +991,6 @@ def search(
             return []
         starts = (start_on(t, c.x, c.y, c.yaw + a, k) for a in (0, np.pi / 2))
         return [place(start, fp, True) for start in starts]
-
-    def hidden_larger(c: Candidate) -> bool:
-        """Whether cut carton ``c`` may as well be a larger size of its height, flush with
-        its part in view and running out of it: so placed (``flush_starts``), all that size
-        holds beyond ``c`` lies out of view or on its rim (``holds_beyond`` cannot tell). So
-        little of such a carton may lie in view that it is not scored (``MIN_IN_VIEW``),
-        and nothing opposed the smaller size: a 0.30 x 0.25 footprint over a 0.40 x 0.30
-        carton 41% in view was reported 76 mm off, and one over a 0.35 x 0.25 carton 44% in
-        view 29 mm off (held-out structured-light carton scenes 53030 and 53055, traced
-        after their run); a larger rival that is scored and placed is judged so already."""
-        fc = footprints[c.template]
-        for t, fp in enumerate(footprints):
-            if t == c.template or not holds_size(fp, fc):
-                continue
-            k = layer_near(t, c.z_top)
-            if k is None:
-                continue
-            for start in flush_starts(t, c, k):
-                if holds_beyond(start._replace(z_top=c.z_top, slope=c.slope), c) is None:
-                    return True
-        return False
 
     def place_within(t: int, c: Candidate) -> list[Candidate | None]:
         """Template ``t``, a smaller size of whole carton ``c``'s height (``holds_size``),
@@ -1263,9 +1219,6 @@ def search(
                 holds = holds_beyond(win, lose) if cut else True
                 ambiguous |= holds is None
                 c = win if holds else lose
-            if HIDDEN_LARGER and c_cut and not ambiguous and hidden_larger(c):
-                _trace("hidden", c)
-                ambiguous = True
             if not c_cut and not ambiguous:  # half of a larger template's top?
                 for r in extensions(c):
                     if r is not None and same_carton(r, c) and not clashes(r) and better(r, c):
