@@ -69,6 +69,19 @@ def count_flops(fn) -> float:
     return float(fc.get_total_flops())
 
 
+def _latency(run) -> dict:
+    """``run``'s median wall time over 7 calls after a warm-up, its FLOPs and their rate."""
+    run()
+    times = []
+    for _ in range(7):
+        t = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t)
+    ms = statistics.median(times) * 1000
+    gflop = count_flops(run) / 1e9
+    return {"latency_ms": ms, "gflop": gflop, "gflop_per_s": gflop / (ms / 1000)}
+
+
 def one(preset: str, mode: str) -> dict:
     """One measurement, in this process."""
     from bagreg.models.dcdnet import DCDNetAtt, DCDNetConfig, count_parameters
@@ -91,15 +104,7 @@ def one(preset: str, mode: str) -> dict:
             method.register(src, tmpl)
 
         out["parameters"] = count_parameters(model)
-        run()
-        times = []
-        for _ in range(7):
-            t = time.perf_counter()
-            run()
-            times.append(time.perf_counter() - t)
-        out["latency_ms"] = statistics.median(times) * 1000
-        out["gflop"] = count_flops(run) / 1e9
-        out["gflop_per_s"] = out["gflop"] / (out["latency_ms"] / 1000)
+        out |= _latency(run)
     elif mode.startswith("infer"):
         bf16 = mode == "infer_bf16"
         model.eval()
@@ -109,15 +114,7 @@ def one(preset: str, mode: str) -> dict:
             with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 model(x, y, iterations=6)
 
-        run()
-        times = []
-        for _ in range(7):
-            t = time.perf_counter()
-            run()
-            times.append(time.perf_counter() - t)
-        out["latency_ms"] = statistics.median(times) * 1000
-        out["gflop"] = count_flops(run) / 1e9
-        out["gflop_per_s"] = out["gflop"] / (out["latency_ms"] / 1000)
+        out |= _latency(run)
     else:
         batch = 16 if preset == "cpu" else 4
         model.train()

@@ -1383,7 +1383,7 @@ def search(
             if row is None:
                 continue
             best = tile_other_way(a, b, *row)
-            swapped = best is not None and _total(best) > a.score + b.score
+            swapped = best is not None and _total(best) > _total([a, b])
             _trace("swap", a, b, best, swapped)
             if swapped:
                 found[:] = [f for f in found if f is not a and f is not b] + best

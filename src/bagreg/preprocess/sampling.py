@@ -106,8 +106,8 @@ def farthest_point_sampling(
     ``"open3d"`` (fast, C++) or ``"numpy"`` (the reference). Asking for more points than
     there are is an error: sampling cannot invent points (pad or resample explicitly).
     The numpy backend returns indices in the order they were picked, Open3D in index order;
-    the chosen set is the same. Every point (``n == N``) comes in the order they are picked,
-    from a compiled copy of the reference, with either backend.
+    the chosen set is the same. Every point (``n == N``) comes in the order they are picked
+    with either backend (Open3D's: a compiled copy of the reference).
     """
     N = len(points)
     if n > N:
@@ -117,13 +117,13 @@ def farthest_point_sampling(
         )
     if n <= 0:
         raise BagregError(f"farthest point sampling: n must be positive, got {n}")
+    if backend not in ("numpy", "open3d"):
+        raise BagregError(f"unknown FPS backend {backend!r}; use open3d or numpy")
     start = 0 if seed is None else int(np.random.default_rng(seed).integers(N))
     if backend == "numpy":
         return farthest_point_sampling_reference(points, n, start)
     if n == N:  # every point, in the order the reference picks them (what callers had)
         return _fps_in_pick_order(points, n, start)
-    if backend != "open3d":
-        raise BagregError(f"unknown FPS backend {backend!r}; use open3d or numpy")
     o3d = import_open3d()
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
