@@ -272,3 +272,49 @@ def test_flying_pixels_under_a_top_edge_leave_the_top_whole(rng):
     found = search(pts, [Footprint(L, W, H)], noise=0.001).found
     assert len(found) == 1
     assert np.hypot(found[0].x, found[0].y) < 0.003
+
+
+def test_enclosed_holes_in_a_top_are_filled_and_no_others():
+    """``fill_holes``: a hole inside one top takes the top's height; a hole where a top meets
+    the deck, one in the valley between two tops, one open to the map's border and one larger
+    than allowed stay empty."""
+    from bagreg.app.footprints import fill_holes
+
+    h = np.zeros((60, 80))
+    h[10:50, 5:35] = 0.2  # a top
+    h[10:50, 37:75] = 0.2  # its neighbour, beyond a 10 mm valley
+    h[10:50, 35:37] = 0.18
+    h[20:30, 12:24] = np.nan  # a label's hole inside the first top
+    h[40:45, 2:8] = np.nan  # astride the first top's side and the deck
+    h[25:28, 34:38] = np.nan  # in the valley, between the two tops
+    h[0:5, 50:55] = np.nan  # open to the map's border
+    h[15:45, 45:70] = np.nan  # most of the second top
+    hm = HeightMap(h, np.zeros(2), 0.005)
+    out = fill_holes(hm, band=0.015, max_area=0.01)
+    assert np.allclose(out.height[20:30, 12:24], 0.2)
+    for hole in (np.s_[40:45, 2:8], np.s_[25:28, 34:38], np.s_[0:5, 50:55], np.s_[15:45, 45:70]):
+        assert np.isnan(out.height[hole]).all()
+    assert np.isnan(hm.height[20:30, 12:24]).all()  # the input is left as it was
+
+
+def test_a_carton_whose_dark_label_returns_nothing_is_found(rng, monkeypatch):
+    """A stereo camera returns nothing from a dark label: a carton with 45% of its core in one
+    hole is no candidate (``MIN_VALID``) until the hole is filled with its top's height."""
+    from bagreg.app import instances_search
+    from bagreg.app.instances_search import search
+
+    L, W, H = SMALL
+    uv = rng.uniform([-L / 2, -W / 2], [L / 2, W / 2], (40000, 2))
+    uv = uv[(np.abs(uv[:, 0] - 0.02) > 0.13) | (np.abs(uv[:, 1]) > 0.09)]  # the label, 26 x 18 cm
+    deck = rng.uniform(-0.6, 0.6, (150000, 2))
+    deck = deck[(np.abs(deck[:, 0]) > L / 2 + 0.01) | (np.abs(deck[:, 1]) > W / 2 + 0.01)]
+    pts = np.concatenate(
+        [np.column_stack([uv, np.full(len(uv), H)]), np.column_stack([deck, np.zeros(len(deck))])]
+    )
+    pts[:, 2] += rng.normal(0.0, 0.001, len(pts))
+
+    found = search(pts, [Footprint(L, W, H)], noise=0.001).found
+    assert len(found) == 1
+    assert np.hypot(found[0].x, found[0].y) < 0.003
+    monkeypatch.setattr(instances_search, "FILL_HOLES", False)
+    assert search(pts, [Footprint(L, W, H)], noise=0.001).found == []
