@@ -99,10 +99,30 @@ def test_a_cut_carton_two_sizes_explain_is_not_reported():
 
 
 def test_a_carton_cut_at_a_corner_is_not_reported():
-    """Only two of its sides in view (the frame's corner cuts it): where it lies along
-    either is unknown."""
+    """Only two of its sides in view (the frame's corner cuts it), each shorter than its
+    width: it could lie either way round."""
     corner_y = -(HEIGHT - 1 - CY) / FX * (CAMERA - H)  # the bottom border, support y
     pts = _frame([(BORDER + 0.06, corner_y + 0.05, 0.0, L, W)])
+    assert not find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
+
+
+def test_a_carton_cut_at_a_corner_is_placed_from_it_where_only_its_size_fits(monkeypatch):
+    """Two of its sides in view, and the one along its length shows more than its width: the
+    corner they meet at places it (``instances_search._fit_corner``). With a longer size of
+    its height also searched, that one would hold the same corner: neither is reported."""
+    from bagreg.app import instances_search
+
+    corner_y = -(HEIGHT - 1 - CY) / FX * (CAMERA - H)  # the bottom border, support y
+    x, y = BORDER - 0.14, corner_y + 0.05  # 0.34 of its length, 0.20 of its width in view
+    pts = _frame([(x, y, 0.0, L, W)])
+    found = find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
+    assert len(found) == 1
+    c = found[0].candidate
+    assert np.hypot(c.x - x, c.y - y) < 0.006
+    assert abs((np.degrees(c.yaw) + 90) % 180 - 90) < 1.0
+    longer = [box_spec("0.4x0.3x0.2"), box_spec("0.45x0.3x0.2")]
+    assert not find_cartons(pts, longer, frame=pts).cartons
+    monkeypatch.setattr(instances_search, "CORNER_FIT", False)
     assert not find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
 
 

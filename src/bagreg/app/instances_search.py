@@ -149,6 +149,16 @@ CUT_MAX_INSET = 0.012
 #: carton's side over the floor (4 cm and more: 46019, 46051); across a dark label's hole
 #: in the top the first depth is the top itself, which is no depth faced
 CUT_FACING_REACH = 0.15
+#: a cut candidate with fewer than three sides outlined (the frame's border cuts a corner off
+#: it) is placed from the corner it shows (``_fit_corner``): an end and a side that meet, each
+#: outlined along ``CORNER_COVER`` of its part in view, the other two sides all but out of
+#: view, the footprint inset by ``CORNER_INSET`` on both (a rounded top edge's inset, which
+#: the two sides cannot measure: the whole cartons' fits inset theirs 4-8 mm, used scenes
+#: 54000, 54028, 54039), and only where no other footprint of its height, nor itself turned a
+#: quarter, holds what the corner shows (each outlined side's extent, less
+#: ``CORNER_SPAN_TOL``): a corner says nothing of a larger size's far sides (structured
+#: light, used 54000: 3 of the 6 cartons missed were such corners, 56-59% in view)
+CORNER_FIT, CORNER_INSET, CORNER_SPAN_TOL = True, 0.006, 0.02
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
 OUTLINE_COVER, OUTLINE_SIDES = 0.6, 3
@@ -599,6 +609,7 @@ def fit_outline(
     view: np.ndarray | None = None,
     cut: bool = False,
     cut_max_inset: float = CUT_MAX_INSET,
+    corner_rivals: Sequence[tuple[float, float]] | None = None,
 ) -> Candidate | None:
     """``cand`` moved and turned so that its footprint, inset on its ends and on its sides
     (the rounded top edges), fits its top's outline (``outline_points``): least squares over
@@ -638,12 +649,16 @@ def fit_outline(
     whole end faced a dropout (no depth for a centimetre or more beyond it: 1-3 m from a
     RealSense-class camera an occlusion shadow beside a carton is 3-7 mm wide) would lose
     that end on it. (Asking all four sides of the second fit lost scene 27058's carton: its
-    label covers the end.)"""
+    label covers the end.)
+
+    ``corner_rivals``: for a cut carton, the footprints ``(length, width)`` along its yaw that
+    could be the same carton (``_corner_rivals``); given, a cut carton with fewer than three
+    sides outlined is placed from its corner where none of them holds it (``_fit_corner``)."""
     q = outline_points(cand, fp, hm, dips, band, view)
-    fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset)
+    fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset, corner_rivals)
     if fitted is _SIZE:
         q = outline_points(cand, fp, hm, dips, band, view, facing_depth=True)
-        fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset)
+        fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset, corner_rivals)
         if fitted is cand:  # too few points facing depth: no fit of its outline
             fitted = _SIZE
     if cut and isinstance(fitted, Candidate):
@@ -668,10 +683,11 @@ def _fit_outline(
     view: np.ndarray | None,
     cut: bool,
     cut_max_inset: float,
+    corner_rivals: Sequence[tuple[float, float]] | None = None,
 ) -> Candidate | object | None:
     """``fit_outline`` on the outline points ``q``; ``_SIZE`` where the insets differ."""
     unfit = None if cut else cand
-    if len(q) < 3 * OUTLINE_MIN_POINTS:
+    if len(q) < 2 * OUTLINE_MIN_POINTS:
         return unfit
     consts = [fp.length / 2, fp.width / 2, OUTLINE_CORNER, OUTLINE_OUTLIER, OUTLINE_MIN_POINTS]
     consts += [OUTLINE_APART * (fp.width / hm.cell), OUTLINE_APART * (fp.length / hm.cell)]
@@ -680,6 +696,8 @@ def _fit_outline(
         np.ascontiguousarray(q, dtype=np.float64), start, np.array(consts), OUTLINE_ROUNDS
     )
     if not ok:  # fewer than three sides with enough points
+        if cut and corner_rivals is not None and CORNER_FIT:
+            return _fit_corner(q, cand, fp, hm, view, corner_rivals)
         return unfit
     moved = np.hypot(p[0] - cand.x, p[1] - cand.y)
     # a cut carton's outline, a part of it, may only correct what the refinement would
@@ -697,6 +715,103 @@ def _fit_outline(
         covers = side_cover(q, fitted, fp, hm, view)
         if not outline_holds(covers, sum(k is not None for k in covers)):
             return None
+    return fitted
+
+
+def _corner_rivals(
+    fp: Footprint, footprints: Sequence[Footprint]
+) -> tuple[tuple[float, float], ...]:
+    """The footprints ``(length, width)`` along ``fp``'s yaw that a corner of an ``fp`` carton
+    could equally be: ``fp`` turned a quarter (unless square), and every other footprint of its
+    height (within ``HEIGHT_APART``), either way round."""
+    out = [] if fp.length == fp.width else [(fp.width, fp.length)]
+    for o in footprints:
+        if o == fp or abs(o.height - fp.height) > HEIGHT_APART:
+            continue
+        out += [(o.length, o.width), (o.width, o.length)]
+    return tuple(out)
+
+
+def _fit_corner(
+    q: np.ndarray,
+    cand: Candidate,
+    fp: Footprint,
+    hm: HeightMap,
+    view: np.ndarray | None,
+    rivals: Sequence[tuple[float, float]],
+) -> Candidate | None:
+    """Cut candidate ``cand`` placed from the corner its outline points ``q`` ``(K, 2)`` show
+    (``CORNER_FIT``): the end and the side with the most points (corners left out), each
+    holding ``OUTLINE_MIN_POINTS``, are fitted at once (Gauss-Newton over ``x, y, yaw``, the
+    footprint inset ``CORNER_INSET`` on both, points past ``OUTLINE_OUTLIER`` dropped after two
+    rounds). Kept
+    where it moved at most ``OUTLINE_MAX_MOVE`` and turned at most ``REFINE_YAW``, both lines
+    are outlined along ``CORNER_COVER`` of their parts in view and the other two sides are
+    out of view (``side_cover``), and no footprint of ``rivals`` placed in the same corner
+    holds both lines' extents; else ``None``."""
+    p = np.array([cand.x, cand.y, cand.yaw], dtype=float)
+    a, b = fp.length / 2 - CORNER_INSET, fp.width / 2 - CORNER_INSET
+    keep = np.ones(len(q), dtype=bool)
+    for it in range(OUTLINE_ROUNDS):
+        c, s = np.cos(p[2]), np.sin(p[2])
+        d = q - p[:2]
+        u, v = d @ np.array([c, s]), d @ np.array([-s, c])
+        ru, rv = np.abs(u) - a, np.abs(v) - b
+        on_u = np.abs(ru) < np.abs(rv)  # on an end
+        r = np.where(on_u, ru, rv)
+        if it >= 2:
+            keep = np.abs(r) <= OUTLINE_OUTLIER
+        corner = (np.abs(u) > a - OUTLINE_CORNER) & (np.abs(v) > b - OUTLINE_CORNER)
+        side = np.where(on_u, np.where(u > 0, 0, 1), np.where(v > 0, 2, 3))
+        use = keep & ~corner
+        counts = np.bincount(side[use], minlength=4)
+        # the end and the side with the most points (the other two must be out of view)
+        held = np.zeros(4, dtype=bool)
+        held[int(np.argmax(counts[:2]))] = held[2 + int(np.argmax(counts[2:]))] = True
+        if (counts[held] < OUTLINE_MIN_POINTS).any():
+            return None  # no corner: an end or a side shows too little
+        use &= held[side]
+        su, sv = np.sign(u[use]), np.sign(v[use])
+        end = on_u[use]
+        J = np.where(
+            end[:, None],
+            su[:, None] * np.column_stack([-np.full(end.size, c), -np.full(end.size, s), v[use]]),
+            sv[:, None] * np.column_stack([np.full(end.size, s), -np.full(end.size, c), -u[use]]),
+        )
+        step = np.linalg.lstsq(J, -r[use], rcond=None)[0]
+        p += step
+        if np.abs(step[:2]).max() < 1e-5 and abs(step[2]) < 1e-5 and it >= 2:
+            break
+    if np.hypot(p[0] - cand.x, p[1] - cand.y) > OUTLINE_MAX_MOVE:
+        return None
+    if abs(p[2] - cand.yaw) > np.radians(REFINE_YAW):
+        return None
+    fitted = cand._replace(x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
+    covers = side_cover(q, fitted, fp, hm, view)
+    shown = [k for k in range(4) if held[k]]
+    if any(covers[k] is None or covers[k][0] < CORNER_COVER for k in shown):
+        return None
+    if any(covers[k] is not None for k in range(4) if not held[k]):
+        return None  # a side in view with no outline along it
+    # what the corner shows: each line's extent, from the corner along it
+    c, s = np.cos(p[2]), np.sin(p[2])
+    d = q - p[:2]
+    u, v = d @ np.array([c, s]), d @ np.array([-s, c])
+    eu = 0 if held[0] else 1  # the end: u = +-a
+    ev = 2 if held[2] else 3  # the side: v = +-b
+    on_end = np.abs(np.abs(u) - a) <= OUTLINE_OUTLIER
+    on_side = np.abs(np.abs(v) - b) <= OUTLINE_OUTLIER
+    sign_u, sign_v = (1.0 if eu == 0 else -1.0), (1.0 if ev == 2 else -1.0)
+    end_pts = on_end & (np.sign(u) == sign_u)
+    side_pts = on_side & (np.sign(v) == sign_v)
+    if not end_pts.any() or not side_pts.any():
+        return None
+    # from the corner, along the end (across the width) and along the side (the length)
+    across = float((sign_v * b - v[end_pts]).max()) + CORNER_INSET
+    along = float((sign_u * a - u[side_pts]).max()) + CORNER_INSET
+    for rl, rw in rivals:
+        if rl >= along - CORNER_SPAN_TOL and rw >= across - CORNER_SPAN_TOL:
+            return None  # that footprint, in the same corner, holds what is seen as well
     return fitted
 
 
@@ -903,6 +1018,7 @@ def search(
     regions: dict[tuple[int, int], Regions] = {}  # the top masks' connected regions
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
     cut_insets = [cut_inset_bound(fp, footprints) for fp in footprints]
+    corner_rivals = [_corner_rivals(fp, footprints) for fp in footprints]
     # the dips and the cells of the cartons found so far: a found carton's top is no other's
     # (its side is then an edge for its neighbour where the gap between them is blurred);
     # the top masks hold no dip, so on them ``blocked`` is the claimed cells
@@ -937,7 +1053,9 @@ def search(
         c = refine(
             start, fp, hm, grad, tops[t, k][1], regions[t, k], cut, blocked if found else None
         )
-        fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut, cut_insets[t])
+        fitted = fit_outline(
+            c, fp, hm, blocked, outline_band, seen, cut, cut_insets[t], corner_rivals[t]
+        )
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             _trace("outline", start, c)
             return None
