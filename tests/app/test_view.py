@@ -109,7 +109,8 @@ def test_a_carton_cut_at_a_corner_is_not_reported():
 def test_a_carton_cut_at_a_corner_is_placed_from_it_where_only_its_size_fits(monkeypatch):
     """Two of its sides in view, and the one along its length shows more than its width: the
     corner they meet at places it (``instances_search._fit_corner``). With a longer size of
-    its height also searched, that one would hold the same corner: neither is reported."""
+    its height also searched (which could hold the same corner), no corner places a carton of
+    that height."""
     from bagreg.app import instances_search
 
     corner_y = -(HEIGHT - 1 - CY) / FX * (CAMERA - H)  # the bottom border, support y

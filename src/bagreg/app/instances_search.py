@@ -154,10 +154,11 @@ CUT_FACING_REACH = 0.15
 #: outlined along ``CORNER_COVER`` of its part in view, the other two sides all but out of
 #: view, the footprint inset by ``CORNER_INSET`` on both (a rounded top edge's inset, which
 #: the two sides cannot measure: the whole cartons' fits inset theirs 4-8 mm, used scenes
-#: 54000, 54028, 54039), and only where no other footprint of its height, nor itself turned a
-#: quarter, holds what the corner shows (each outlined side's extent, less
-#: ``CORNER_SPAN_TOL``): a corner says nothing of a larger size's far sides (structured
-#: light, used 54000: 3 of the 6 cartons missed were such corners, 56-59% in view)
+#: 54000, 54028, 54039), only where no other size of its height is searched
+#: (``_corner_rivals``) and the footprint turned a quarter does not hold what the corner
+#: shows (each outlined side's extent, less ``CORNER_SPAN_TOL``): a corner says nothing of a
+#: larger size's far sides (structured light, used 54000: 3 of the 6 cartons missed were
+#: such corners, 56-59% in view)
 CORNER_FIT, CORNER_INSET, CORNER_SPAN_TOL = True, 0.006, 0.02
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
@@ -720,16 +721,17 @@ def _fit_outline(
 
 def _corner_rivals(
     fp: Footprint, footprints: Sequence[Footprint]
-) -> tuple[tuple[float, float], ...]:
+) -> tuple[tuple[float, float], ...] | None:
     """The footprints ``(length, width)`` along ``fp``'s yaw that a corner of an ``fp`` carton
-    could equally be: ``fp`` turned a quarter (unless square), and every other footprint of its
-    height (within ``HEIGHT_APART``), either way round."""
-    out = [] if fp.length == fp.width else [(fp.width, fp.length)]
-    for o in footprints:
-        if o == fp or abs(o.height - fp.height) > HEIGHT_APART:
-            continue
-        out += [(o.length, o.width), (o.width, o.length)]
-    return tuple(out)
+    could equally be: ``fp`` turned a quarter (unless square). ``None`` (no corner fits) where
+    another footprint of its height (within ``HEIGHT_APART``) is searched: a corner's sides'
+    extents do not tell two sizes apart, since a side runs on along a neighbour's in line
+    with it (a 0.30 x 0.20 footprint placed from the corner of a 0.25 x 0.18 carton 68% in
+    view, 28 mm off: held-out structured-light carton scene 56008, the one pose the corner
+    fit changed on that series)."""
+    if any(o != fp and abs(o.height - fp.height) <= HEIGHT_APART for o in footprints):
+        return None
+    return () if fp.length == fp.width else ((fp.width, fp.length),)
 
 
 def _fit_corner(
