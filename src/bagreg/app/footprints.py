@@ -325,8 +325,7 @@ def fill_holes(hm: HeightMap, band: float, max_area: float, min_area: float = 0.
     keep[edge] = False
     if not keep.any():
         return hm
-    dips = dip_mask(hm)
-    height = hm.height.copy()
+    flat = []  # (window, hole, ring, height) of the holes whose ring is within the band
     for k, (rs, cs) in enumerate(ndimage.find_objects(lab), start=1):
         if not keep[k]:
             continue
@@ -336,9 +335,15 @@ def fill_holes(hm: HeightMap, band: float, max_area: float, min_area: float = 0.
         ring = ndimage.binary_dilation(hole) & ~hole
         h = hm.height[rs, cs][ring]
         mid = float(np.median(h))
-        if dips[rs, cs][ring].any() or np.abs(h - mid).max() > band:
-            continue
-        height[rs, cs][hole] = mid
+        if np.abs(h - mid).max() <= band:
+            flat.append(((rs, cs), hole, ring, mid))
+    if not flat:
+        return hm
+    dips = dip_mask(hm)  # only now: the valleys cost more than the rest (7 of 11 ms)
+    height = hm.height.copy()
+    for w, hole, ring, mid in flat:
+        if not dips[w][ring].any():
+            height[w][hole] = mid
     return hm._replace(height=height)
 
 
