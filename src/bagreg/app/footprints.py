@@ -316,8 +316,6 @@ def fill_holes(hm: HeightMap, band: float, max_area: float, min_area: float = 0.
     if not empty.any():
         return hm
     lab, n = ndimage.label(empty)
-    if n == 0:
-        return hm
     area = np.bincount(lab.ravel(), minlength=n + 1) * hm.cell**2
     edge = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
     keep = (area >= min_area) & (area <= max_area)

@@ -155,7 +155,7 @@ CUT_FACING_REACH = 0.15
 #: view, the footprint inset by ``CORNER_INSET`` on both (a rounded top edge's inset, which
 #: the two sides cannot measure: the whole cartons' fits inset theirs 4-8 mm, used scenes
 #: 54000, 54028, 54039), only where no other size of its height is searched
-#: (``_corner_rivals``) and the footprint turned a quarter does not hold what the corner
+#: (``corner_allowed``) and the footprint turned a quarter does not hold what the corner
 #: shows (each outlined side's extent, less ``CORNER_SPAN_TOL``): a corner says nothing of a
 #: larger size's far sides (structured light, used 54000: 3 of the 6 cartons missed were
 #: such corners, 56-59% in view)
@@ -610,7 +610,7 @@ def fit_outline(
     view: np.ndarray | None = None,
     cut: bool = False,
     cut_max_inset: float = CUT_MAX_INSET,
-    corner_rivals: Sequence[tuple[float, float]] | None = None,
+    corner: bool = False,
 ) -> Candidate | None:
     """``cand`` moved and turned so that its footprint, inset on its ends and on its sides
     (the rounded top edges), fits its top's outline (``outline_points``): least squares over
@@ -652,14 +652,13 @@ def fit_outline(
     that end on it. (Asking all four sides of the second fit lost scene 27058's carton: its
     label covers the end.)
 
-    ``corner_rivals``: for a cut carton, the footprints ``(length, width)`` along its yaw that
-    could be the same carton (``_corner_rivals``); given, a cut carton with fewer than three
-    sides outlined is placed from its corner where none of them holds it (``_fit_corner``)."""
+    ``corner``: a cut carton with fewer than three sides outlined is placed from its corner
+    (``_fit_corner``; for templates ``corner_allowed``)."""
     q = outline_points(cand, fp, hm, dips, band, view)
-    fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset, corner_rivals)
+    fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset, corner)
     if fitted is _SIZE:
         q = outline_points(cand, fp, hm, dips, band, view, facing_depth=True)
-        fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset, corner_rivals)
+        fitted = _fit_outline(q, cand, fp, hm, view, cut, cut_max_inset, corner)
         if fitted is cand:  # too few points facing depth: no fit of its outline
             fitted = _SIZE
     if cut and isinstance(fitted, Candidate):
@@ -684,7 +683,7 @@ def _fit_outline(
     view: np.ndarray | None,
     cut: bool,
     cut_max_inset: float,
-    corner_rivals: Sequence[tuple[float, float]] | None = None,
+    corner: bool = False,
 ) -> Candidate | object | None:
     """``fit_outline`` on the outline points ``q``; ``_SIZE`` where the insets differ."""
     unfit = None if cut else cand
@@ -697,8 +696,8 @@ def _fit_outline(
         np.ascontiguousarray(q, dtype=np.float64), start, np.array(consts), OUTLINE_ROUNDS
     )
     if not ok:  # fewer than three sides with enough points
-        if cut and corner_rivals is not None and CORNER_FIT:
-            return _fit_corner(q, cand, fp, hm, view, corner_rivals)
+        if cut and corner and CORNER_FIT:
+            return _fit_corner(q, cand, fp, hm, view)
         return unfit
     moved = np.hypot(p[0] - cand.x, p[1] - cand.y)
     # a cut carton's outline, a part of it, may only correct what the refinement would
@@ -719,19 +718,14 @@ def _fit_outline(
     return fitted
 
 
-def _corner_rivals(
-    fp: Footprint, footprints: Sequence[Footprint]
-) -> tuple[tuple[float, float], ...] | None:
-    """The footprints ``(length, width)`` along ``fp``'s yaw that a corner of an ``fp`` carton
-    could equally be: ``fp`` turned a quarter (unless square). ``None`` (no corner fits) where
-    another footprint of its height (within ``HEIGHT_APART``) is searched: a corner's sides'
-    extents do not tell two sizes apart, since a side runs on along a neighbour's in line
+def corner_allowed(fp: Footprint, footprints: Sequence[Footprint]) -> bool:
+    """Whether an ``fp`` carton may be placed from a corner (``_fit_corner``): not where
+    another footprint of its height (within ``HEIGHT_APART``) is searched, since a corner's
+    sides' extents do not tell two sizes apart: a side runs on along a neighbour's in line
     with it (a 0.30 x 0.20 footprint placed from the corner of a 0.25 x 0.18 carton 68% in
     view, 28 mm off: held-out structured-light carton scene 56008, the one pose the corner
     fit changed on that series)."""
-    if any(o != fp and abs(o.height - fp.height) <= HEIGHT_APART for o in footprints):
-        return None
-    return () if fp.length == fp.width else ((fp.width, fp.length),)
+    return not any(o != fp and abs(o.height - fp.height) <= HEIGHT_APART for o in footprints)
 
 
 def _fit_corner(
@@ -740,7 +734,6 @@ def _fit_corner(
     fp: Footprint,
     hm: HeightMap,
     view: np.ndarray | None,
-    rivals: Sequence[tuple[float, float]],
 ) -> Candidate | None:
     """Cut candidate ``cand`` placed from the corner its outline points ``q`` ``(K, 2)`` show
     (``CORNER_FIT``): the end and the side with the most points (corners left out), each
@@ -749,15 +742,19 @@ def _fit_corner(
     rounds). Kept
     where it moved at most ``OUTLINE_MAX_MOVE`` and turned at most ``REFINE_YAW``, both lines
     are outlined along ``CORNER_COVER`` of their parts in view and the other two sides are
-    out of view (``side_cover``), and no footprint of ``rivals`` placed in the same corner
-    holds both lines' extents; else ``None``."""
+    out of view (``side_cover``), and the footprint turned a quarter (unless square), placed
+    in the same corner, does not hold both lines' extents; else ``None``."""
+
+    def in_frame(p: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
+        c, s = np.cos(p[2]), np.sin(p[2])
+        d = q - p[:2]
+        return c, s, d @ np.array([c, s]), d @ np.array([-s, c])
+
     p = np.array([cand.x, cand.y, cand.yaw], dtype=float)
     a, b = fp.length / 2 - CORNER_INSET, fp.width / 2 - CORNER_INSET
     keep = np.ones(len(q), dtype=bool)
     for it in range(OUTLINE_ROUNDS):
-        c, s = np.cos(p[2]), np.sin(p[2])
-        d = q - p[:2]
-        u, v = d @ np.array([c, s]), d @ np.array([-s, c])
+        c, s, u, v = in_frame(p)
         ru, rv = np.abs(u) - a, np.abs(v) - b
         on_u = np.abs(ru) < np.abs(rv)  # on an end
         r = np.where(on_u, ru, rv)
@@ -796,9 +793,7 @@ def _fit_corner(
     if any(covers[k] is not None for k in range(4) if not held[k]):
         return None  # a side in view with no outline along it
     # what the corner shows: each line's extent, from the corner along it
-    c, s = np.cos(p[2]), np.sin(p[2])
-    d = q - p[:2]
-    u, v = d @ np.array([c, s]), d @ np.array([-s, c])
+    _, _, u, v = in_frame(p)
     eu = 0 if held[0] else 1  # the end: u = +-a
     ev = 2 if held[2] else 3  # the side: v = +-b
     on_end = np.abs(np.abs(u) - a) <= OUTLINE_OUTLIER
@@ -811,9 +806,9 @@ def _fit_corner(
     # from the corner, along the end (across the width) and along the side (the length)
     across = float((sign_v * b - v[end_pts]).max()) + CORNER_INSET
     along = float((sign_u * a - u[side_pts]).max()) + CORNER_INSET
-    for rl, rw in rivals:
-        if rl >= along - CORNER_SPAN_TOL and rw >= across - CORNER_SPAN_TOL:
-            return None  # that footprint, in the same corner, holds what is seen as well
+    turned = fp.width >= along - CORNER_SPAN_TOL and fp.length >= across - CORNER_SPAN_TOL
+    if fp.length != fp.width and turned:
+        return None  # turned a quarter, in the same corner, it holds what is seen as well
     return fitted
 
 
@@ -1020,7 +1015,7 @@ def search(
     regions: dict[tuple[int, int], Regions] = {}  # the top masks' connected regions
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
     cut_insets = [cut_inset_bound(fp, footprints) for fp in footprints]
-    corner_rivals = [_corner_rivals(fp, footprints) for fp in footprints]
+    corners = [corner_allowed(fp, footprints) for fp in footprints]
     # the dips and the cells of the cartons found so far: a found carton's top is no other's
     # (its side is then an edge for its neighbour where the gap between them is blurred);
     # the top masks hold no dip, so on them ``blocked`` is the claimed cells
@@ -1055,9 +1050,7 @@ def search(
         c = refine(
             start, fp, hm, grad, tops[t, k][1], regions[t, k], cut, blocked if found else None
         )
-        fitted = fit_outline(
-            c, fp, hm, blocked, outline_band, seen, cut, cut_insets[t], corner_rivals[t]
-        )
+        fitted = fit_outline(c, fp, hm, blocked, outline_band, seen, cut, cut_insets[t], corners[t])
         if fitted is None:  # its outline is another size's (or, cut, is not seen enough)
             _trace("outline", start, c)
             return None
