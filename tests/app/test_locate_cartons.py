@@ -717,6 +717,25 @@ def test_a_larger_size_kept_over_a_carton_yields_to_the_rival_centred_on_it():
 
 
 @pytest.mark.slow
+def test_a_cut_carton_left_ambiguous_stays_so_in_a_later_pass(monkeypatch):
+    """A 0.30 x 0.25 carton 60% in view fits the 0.35 x 0.25 size as well (scores 0.87 and
+    0.88) and is not reported. The second pass came back to it from a candidate started beside
+    a neighbour found, where only the 0.35 size could be placed, and reported that 23 mm off
+    (held-out stereo carton scene 56042, bag 1). The tied fits now stay its rivals."""
+    from bagreg.app import instances_search
+
+    def near_bag_1():
+        scene, res = _located(56042, "cartons", "stereo")
+        T = scene.T_base_world @ scene.bags[1].T_world_bag
+        near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < 0.1]
+        return [f.template for f in near]
+
+    assert near_bag_1() == []
+    monkeypatch.setattr(instances_search, "TIES_STAY", False)
+    assert near_bag_1() == ["box:0.35x0.25x0.2"]
+
+
+@pytest.mark.slow
 def test_a_carton_kept_a_quarter_turn_off_yields_to_its_template_turned():
     """A whole 0.30 x 0.25 carton 2.6 m from a stereo camera was kept a quarter turn off
     (own-top score 0.26, its outline not along all four sides): its own template turned a

@@ -130,6 +130,9 @@ CUT_IN_VIEW = 0.9
 #: where the best of as many of another template's scores within ``CUT_AMBIGUOUS`` of it on
 #: the same carton, its part in view fits either size and neither is reported
 CUT_RIVALS, CUT_AMBIGUOUS = 4, 0.1
+#: the fits of a cut carton left ambiguous stay its rivals in later passes (``tied`` in
+#: ``search``)
+TIES_STAY = True
 #: a cut candidate's outline may be inset at most this (metres) where a smaller size of its
 #: height a little shorter is searched (``cut_inset_bound``): its ends' and sides' insets
 #: cannot be told apart (one end is out of view), and a footprint 2 cm wider than the carton
@@ -1012,6 +1015,10 @@ def search(
     half = halves(cands)
     alive = np.ones(len(cands), dtype=bool)
     found: list[Candidate] = []
+    # the fits of each carton left ambiguous: later passes start candidates beside the cartons
+    # found and may come back to it from a start its rival cannot be placed from; they stay
+    # its rivals (``examine_all``)
+    tied: list[Candidate] = []
     regions: dict[tuple[int, int], Regions] = {}  # the top masks' connected regions
     outline_band = max(DIP, OUTLINE_NOISE_BAND * noise)
     cut_insets = [cut_inset_bound(fp, footprints) for fp in footprints]
@@ -1306,6 +1313,13 @@ def search(
                 alive[js] = False
                 tried = [examine(int(j)) for j in js]
                 if c_cut:
+                    # a cut carton's rival fits of an earlier ambiguous decision compete again
+                    # (a 0.30 x 0.25 carton 60% in view tied with the 0.35 x 0.25 size, left
+                    # unreported; the second pass came back to it from a candidate started
+                    # beside a neighbour, the 0.35 size fitted from there, the 0.30 could not
+                    # be placed from its centre, and the 0.35 was reported 23 mm off: held-out
+                    # stereo carton scene 56042, traced after its run)
+                    tried += [f for f in tied if f.template == t and TIES_STAY]
                     tried += place_as(t, c)
                 elif t in smaller:
                     # a smaller size of its height placed on it: its own coarse candidates
@@ -1332,7 +1346,9 @@ def search(
                 # larger footprint's area vouches for nothing more)
                 cut = c_cut or cut_by_view(r, footprints[r.template], view)
                 if cut and not nearer_height(r, c) and not nearer_height(c, r):
-                    ambiguous |= abs(r.score - c.score) < CUT_AMBIGUOUS
+                    if abs(r.score - c.score) < CUT_AMBIGUOUS:
+                        ambiguous = True
+                        tied.extend((c, r))
                 win, lose = (r, c) if takes(r, c, c_cut) else (c, r)
                 # where either is cut, the larger of two footprints of one height wins only
                 # where it shows its top beyond the smaller (a 0.40 x 0.30 footprint kept
@@ -1340,7 +1356,9 @@ def search(
                 # frame's border or in the shadow beyond the carton's end: structured-light
                 # carton scene 40051); a whole carton's outline tells their sizes apart
                 holds = holds_beyond(win, lose) if cut else True
-                ambiguous |= holds is None
+                if holds is None:
+                    ambiguous = True
+                    tied.extend((win, lose))
                 c = win if holds else lose
             if not c_cut and not ambiguous:  # half of a larger template's top?
                 for r in extensions(c):
