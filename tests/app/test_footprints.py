@@ -297,6 +297,30 @@ def test_enclosed_holes_in_a_top_are_filled_and_no_others():
     assert np.isnan(hm.height[20:30, 12:24]).all()  # the input is left as it was
 
 
+def test_holes_open_to_the_part_out_of_view_are_filled_where_one_top_rings_them():
+    """``fill_holes`` given the cells out of view: a label's hole in a top cut by the view's
+    border, open to the part out of view, takes the top's height; one where the top meets
+    the deck at the border, one open to the map's border and an enclosed one (the first
+    call's) stay empty. Without ``outside`` the first is open to the map's border too."""
+    from bagreg.app.footprints import fill_holes
+
+    h = np.full((60, 80), np.nan)
+    h[:, :60] = 0.0  # the deck, in view
+    h[10:40, 30:60] = 0.2  # a top cut by the view's border at column 60
+    outside = np.zeros(h.shape, dtype=bool)
+    outside[:, 60:] = True  # out of view at the top's height
+    h[20:30, 50:60] = np.nan  # a label's hole in the top, open to the part out of view
+    h[38:44, 52:60] = np.nan  # astride the top's side and the deck, at the border
+    h[0:4, 40:45] = np.nan  # open to the map's border
+    h[14:18, 36:40] = np.nan  # enclosed in the top
+    hm = HeightMap(h, np.zeros(2), 0.005)
+    out = fill_holes(hm, band=0.015, max_area=0.01, outside=outside)
+    assert np.allclose(out.height[20:30, 50:60], 0.2)
+    for hole in (np.s_[38:44, 52:60], np.s_[0:4, 40:45], np.s_[14:18, 36:40]):
+        assert np.isnan(out.height[hole]).all()
+    assert np.isnan(fill_holes(hm, band=0.015, max_area=0.01).height[20:30, 50:60]).all()
+
+
 def test_a_carton_whose_dark_label_returns_nothing_is_found(rng, monkeypatch):
     """A stereo camera returns nothing from a dark label: a carton with 45% of its core in one
     hole is no candidate (``MIN_VALID``) until the hole is filled with its top's height."""

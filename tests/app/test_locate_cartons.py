@@ -721,7 +721,9 @@ def test_a_cut_carton_left_ambiguous_stays_so_in_a_later_pass(monkeypatch):
     """A 0.30 x 0.25 carton 60% in view fits the 0.35 x 0.25 size as well (scores 0.87 and
     0.88) and is not reported. The second pass came back to it from a candidate started beside
     a neighbour found, where only the 0.35 size could be placed, and reported that 23 mm off
-    (held-out stereo carton scene 56042, bag 1). The tied fits now stay its rivals."""
+    (held-out stereo carton scene 56042, bag 1). The tied fits now stay its rivals. (Since
+    the holes open to the border are filled, the second pass no longer comes back to it
+    that way; with them left empty, as when it was traced, it does.)"""
     from bagreg.app import instances_search
 
     def near_bag_1():
@@ -730,6 +732,8 @@ def test_a_cut_carton_left_ambiguous_stays_so_in_a_later_pass(monkeypatch):
         near = [f for f in res.bags if np.linalg.norm(f.T_frame_bag[:2, 3] - T[:2, 3]) < 0.1]
         return [f.template for f in near]
 
+    assert near_bag_1() == []
+    monkeypatch.setattr(instances_search, "FILL_CUT_HOLES", False)
     assert near_bag_1() == []
     monkeypatch.setattr(instances_search, "TIES_STAY", False)
     assert near_bag_1() == ["box:0.35x0.25x0.2"]
@@ -870,13 +874,20 @@ def test_a_cut_carton_is_not_taken_for_a_smaller_size_flush_with_its_part_in_vie
 
 
 @pytest.mark.slow
-def test_a_cut_cartons_sides_are_edges_facing_depth():
+def test_a_cut_cartons_sides_are_edges_facing_depth(monkeypatch):
     """Held-out stereo carton scene 46040 (traced after its run): a 0.30 x 0.25 carton cut
     by the frame's border 1.34 m from the camera, 59% of it in view, a dark label on its
     top. A quarter turn off, the footprint's third side ran along the label's hole (an
     outline facing no depth: across the hole the first depth is the top itself) and the
     carton was reported 40 mm off, confidently wrong. Each of a cut carton's sides in view
-    must face depth: it is not reported, and the cartons beside it are."""
+    must face depth: with the hole left empty it is not reported, and the cartons beside it
+    are. (The hole runs to the border: filled as such, ``FILL_CUT_HOLES``, the carton is
+    found where it is.)"""
+    from bagreg.app import instances_search
+
+    scene, res = _located(46040, "cartons", "stereo")
+    _one_within(scene, res, scene.bags[10], 0.1, 0.005)
+    monkeypatch.setattr(instances_search, "FILL_CUT_HOLES", False)
     scene, res = _located(46040, "cartons", "stereo")
     T = scene.T_base_world @ scene.bags[10].T_world_bag
     assert all(np.linalg.norm(b.T_frame_bag[:2, 3] - T[:2, 3]) > 0.15 for b in res.bags)

@@ -86,6 +86,29 @@ def test_a_carton_cut_by_the_border_is_placed_by_its_part_in_view(out):
     ]
 
 
+@pytest.mark.parametrize("out", [0.25, 0.4])
+def test_a_cut_carton_whose_label_returns_nothing_up_to_the_border_is_found(out, monkeypatch):
+    """A dark label 16 cm across runs from a cut carton's top to the frame's border (a stereo
+    camera returns nothing from it): the hole is open to the part out of view, and filled
+    only as such (``instances_search.FILL_CUT_HOLES``) the carton is found."""
+    from bagreg.app import instances_search
+
+    x = BORDER + (out - 0.5) * L
+    pts = _frame([(x, 0.05, 3.0, L, W), (x - 0.45, 0.0, 0.0, L, W)])
+    top = pts[:, 2] < CAMERA - H + 0.02
+    label = top & (pts[:, 0] > BORDER - 0.2) & (np.abs(-pts[:, 1] - 0.05) < 0.08)
+    pts = pts[~label]
+
+    def near() -> list:
+        found = find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
+        return [f.candidate for f in found if f.candidate.x > x - 0.2]
+
+    (c,) = near()
+    assert np.hypot(c.x - x, c.y - 0.05) < 0.007
+    monkeypatch.setattr(instances_search, "FILL_CUT_HOLES", False)
+    assert not near()
+
+
 def test_a_cut_carton_two_sizes_explain_is_not_reported():
     """Cut along its length, a 0.4 x 0.3 carton's part in view fits a 0.45 x 0.3 one just as
     well: neither is reported. With its own size alone it is."""
@@ -106,15 +129,17 @@ def test_a_carton_cut_at_a_corner_is_not_reported():
     assert not find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
 
 
-def test_a_carton_cut_at_a_corner_is_placed_from_it_where_only_its_size_fits(monkeypatch):
+@pytest.mark.parametrize("sx, sy", [(1, 1), (-1, 1), (1, -1), (-1, -1)])
+def test_a_carton_cut_at_a_corner_is_placed_from_it_where_only_its_size_fits(monkeypatch, sx, sy):
     """Two of its sides in view, and the one along its length shows more than its width: the
-    corner they meet at places it (``instances_search._fit_corner``). With a longer size of
-    its height also searched (which could hold the same corner), no corner places a carton of
-    that height."""
+    corner they meet at places it (``instances_search._fit_corner``), in each of the frame's
+    four corners. With a longer size of its height also searched (which could hold the same corner),
+    no corner places a carton of that height."""
     from bagreg.app import instances_search
 
     corner_y = -(HEIGHT - 1 - CY) / FX * (CAMERA - H)  # the bottom border, support y
-    x, y = BORDER - 0.14, corner_y + 0.05  # 0.34 of its length, 0.20 of its width in view
+    # 0.34 of its length, 0.20 of its width in view (the frame is symmetric about its centre)
+    x, y = sx * (BORDER - 0.14), sy * (corner_y + 0.05)
     pts = _frame([(x, y, 0.0, L, W)])
     found = find_cartons(pts, [box_spec("0.4x0.3x0.2")], frame=pts).cartons
     assert len(found) == 1
@@ -137,3 +162,50 @@ def test_a_cut_carton_goes_to_the_size_its_part_in_view_fits():
     found = find_cartons(pts, specs, frame=pts).cartons
     assert [f.spec for f in found] == [1]
     assert abs(found[0].candidate.y) < 0.003
+
+
+@pytest.mark.parametrize("su, sv", [(1, 1), (-1, 1), (1, -1), (-1, -1)])
+@pytest.mark.parametrize("turn", [0.0, np.pi])
+def test_the_corner_fit_measures_what_a_corner_shows_from_that_corner(su, sv, turn, monkeypatch):
+    """``_fit_corner`` on the outline of a 0.4 x 0.3 footprint's corner at ``(su, sv)`` in its
+    own frame, 0.34 m of its side and 0.2 m of its end in view: placed from it, whichever
+    corner it is and whichever way round the start's yaw points; not where the footprint
+    turned a quarter would hold what the corner shows as well (0.2 m along its side), nor
+    where the end's line runs on 3 cm past the footprint's side (``CORNER_OWN_TOL``), seen
+    through a view that holds only the two lines."""
+    from bagreg.app import instances_search
+    from bagreg.app.footprints import Candidate, HeightMap
+    from bagreg.app.instances_search import CORNER_INSET, _fit_corner
+
+    cell = 0.005
+    hm = HeightMap(np.full((200, 200), 0.2), np.array([-0.5, -0.5]), cell)
+    centres = hm.origin + (np.stack(np.meshgrid(np.arange(200), np.arange(200)), -1) + 0.5) * cell
+
+    def fit(length: float, width: float, along: float, across: float, lines: bool = False):
+        a, b = length / 2 - CORNER_INSET, width / 2 - CORNER_INSET
+        # the outline: the end at u = su * a over ``across`` of it, the side at v = sv * b over
+        # ``along``, from the corner; the rest of the footprint is out of view
+        t = np.arange(0.0, 1.0, 0.01)
+        end = np.column_stack([np.full(t.size, su * a), sv * (b - t * (across - CORNER_INSET))])
+        side = np.column_stack([su * (a - t * (along - CORNER_INSET)), np.full(t.size, sv * b)])
+        q = np.concatenate([end, side])
+        u, v = centres[..., 0], centres[..., 1]
+        view = (su * u > length / 2 - along) & (sv * v > width / 2 - across)
+        if lines:  # only a band along each line
+            view &= (np.abs(v - sv * width / 2) < 0.03) | (np.abs(u - su * length / 2) < 0.03)
+        c, s = np.cos(turn), np.sin(turn)
+        q = q @ np.array([[c, s], [-s, c]])  # the same outline seen from a start turned round
+        back = (centres.reshape(-1, 2) @ np.array([[c, -s], [s, c]])).reshape(centres.shape)
+        idx = np.clip(np.floor((back - hm.origin) / cell).astype(int), 0, 199)
+        view_turned = view[idx[..., 1], idx[..., 0]]
+        start = Candidate(0, 0.003, -0.002, turn + 0.01, 0.2, 1, 0.9)
+        return _fit_corner(q, start, Footprint(length, width, 0.2), hm, view_turned)
+
+    got = fit(0.4, 0.3, 0.34, 0.2)
+    assert got is not None
+    assert np.hypot(got.x, got.y) < 0.002 and abs(got.yaw - turn) < np.radians(0.5)
+    assert fit(0.4, 0.3, 0.2, 0.2) is None  # turned a quarter, it holds 0.2 m along its side
+    assert fit(0.4, 0.3, 0.34, 0.2, lines=True) is not None
+    assert fit(0.4, 0.3, 0.34, 0.33, lines=True) is None
+    monkeypatch.setattr(instances_search, "CORNER_OWN_TOL", 0.05)
+    assert fit(0.4, 0.3, 0.34, 0.33, lines=True) is not None

@@ -299,30 +299,46 @@ def _long_only(dip: np.ndarray, cells: int) -> np.ndarray:
     return keep[lab]
 
 
-def fill_holes(hm: HeightMap, band: float, max_area: float, min_area: float = 0.0) -> HeightMap:
+def fill_holes(
+    hm: HeightMap,
+    band: float,
+    max_area: float,
+    min_area: float = 0.0,
+    outside: np.ndarray | None = None,
+) -> HeightMap:
     """``hm`` with its enclosed holes filled: each connected group of empty cells that does not
     reach the map's border, covers ``min_area`` to ``max_area`` square metres and whose ring of
     bordering cells is one surface (no cell of it in a dip, every one within ``band`` of the
     ring's median height) gets that median height. A depth camera returns nothing from a dark
     label on a carton's top (a stereo camera's projector pattern is absorbed): a hole in the
     top that no footprint's core is valid enough over. A hole where the top meets a drop or a
-    dip has a ring of two heights and stays empty, as does one open to the map's border (the
-    view's end). ``min_area`` leaves the scattered empty cells of a sparse or noisy frame as
-    they are: they cost a core little of its valid cells, and filled they move the top cells'
-    centroid the refinement starts from."""
+    dip has a ring of two heights and stays empty, as does one open to the map's border.
+    ``min_area`` leaves the scattered empty cells of a sparse or noisy frame as they are: they
+    cost a core little of its valid cells, and filled they move the top cells' centroid the
+    refinement starts from.
+
+    ``outside``: ``(R, C)`` bool, the cells out of the camera's view (at some top's height).
+    Then only the holes that run into them are filled, enclosed by the valid cells and the
+    view's border: a label on a carton cut by the frame's border, its hole open to the part
+    out of view (its ring is the valid cells beside it)."""
     from scipy import ndimage
 
     empty = ~np.isfinite(hm.height)
+    if outside is not None:
+        empty &= ~outside
     if not empty.any():
         return hm
     lab, n = ndimage.label(empty)
     area = np.bincount(lab.ravel(), minlength=n + 1) * hm.cell**2
     edge = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
     keep = (area >= min_area) & (area <= max_area)
+    if outside is not None:  # those open to the part out of view, only
+        keep &= np.isin(np.arange(n + 1), lab[ndimage.binary_dilation(outside) & empty])
     keep[0] = False
     keep[edge] = False
     if not keep.any():
         return hm
+    valid = ~np.isnan(hm.height)
     flat = []  # (window, hole, ring, height) of the holes whose ring is within the band
     for k, (rs, cs) in enumerate(ndimage.find_objects(lab), start=1):
         if not keep[k]:
@@ -330,7 +346,9 @@ def fill_holes(hm: HeightMap, band: float, max_area: float, min_area: float = 0.
         # the window one cell wider all round holds the hole's ring (it reaches no border)
         rs, cs = slice(rs.start - 1, rs.stop + 1), slice(cs.start - 1, cs.stop + 1)
         hole = lab[rs, cs] == k
-        ring = ndimage.binary_dilation(hole) & ~hole
+        ring = ndimage.binary_dilation(hole) & ~hole & valid[rs, cs]
+        if not ring.any():
+            continue
         h = hm.height[rs, cs][ring]
         mid = float(np.median(h))
         if np.abs(h - mid).max() <= band:

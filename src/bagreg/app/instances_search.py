@@ -61,6 +61,12 @@ REGION_AREA = (0.6, 1.1)
 #: ``MIN_VALID`` valid is no candidate (held-out stereo carton scene 54035, traced after its
 #: run: a 0.25 x 0.18 carton 98% in view, 68% of its core valid, missed)
 FILL_HOLES, HOLE_AREA, HOLE_MIN_AREA = True, 0.5, 4e-4
+#: ... and, at each layer's height, those open to the part of the map out of the camera's view
+#: there (a label on a carton cut by the frame's border, its hole open to the border: its edge
+#: is outline to the fit, which moved 8 cm off a 0.50 x 0.30 carton 56% in view, stereo
+#: carton scene 54036; a 0.40 x 0.30 carton 61% in view, missed, found 3 mm off with it,
+#: stereo mixed scene 55004)
+FILL_CUT_HOLES = True
 #: the refinement keeps the yaw within this of the scanned yaw, degrees
 REFINE_YAW = 6.0
 #: the refinement's yaw comes from height gradients this far either side of the sides, m
@@ -163,6 +169,11 @@ CUT_FACING_REACH = 0.15
 #: larger size's far sides (structured light, used 54000: 3 of the 6 cartons missed were
 #: such corners, 56-59% in view)
 CORNER_FIT, CORNER_INSET, CORNER_SPAN_TOL = True, 0.006, 0.02
+#: ... and where neither line's extent runs more than this (metres, two cells) past its own
+#: side: a 0.30 x 0.20 footprint placed a quarter turn off a carton 53% in view, its end on
+#: the carton's side, seen 0.22 m long, was reported 70 mm and 89 degrees off (structured-light
+#: carton scene 56013, once the extents were measured from the corner each way round)
+CORNER_OWN_TOL = 0.01
 #: a cut candidate's outline must run along this fraction of each side's part in view
 #: (``side_cover``), and a whole one's along ``OUTLINE_SIDES`` of its sides
 OUTLINE_COVER, OUTLINE_SIDES = 0.6, 3
@@ -742,11 +753,11 @@ def _fit_corner(
     (``CORNER_FIT``): the end and the side with the most points (corners left out), each
     holding ``OUTLINE_MIN_POINTS``, are fitted at once (Gauss-Newton over ``x, y, yaw``, the
     footprint inset ``CORNER_INSET`` on both, points past ``OUTLINE_OUTLIER`` dropped after two
-    rounds). Kept
-    where it moved at most ``OUTLINE_MAX_MOVE`` and turned at most ``REFINE_YAW``, both lines
-    are outlined along ``CORNER_COVER`` of their parts in view and the other two sides are
-    out of view (``side_cover``), and the footprint turned a quarter (unless square), placed
-    in the same corner, does not hold both lines' extents; else ``None``."""
+    rounds). Kept where it moved at most ``OUTLINE_MAX_MOVE`` and turned at most
+    ``REFINE_YAW``, both lines are outlined along ``CORNER_COVER`` of their parts in view and
+    the other two sides are out of view (``side_cover``), neither line's extent from the
+    corner runs past its own side (``CORNER_OWN_TOL``), and the footprint turned a quarter
+    (unless square), placed in the same corner, does not hold both extents; else ``None``."""
 
     def in_frame(p: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
         c, s = np.cos(p[2]), np.sin(p[2])
@@ -807,8 +818,10 @@ def _fit_corner(
     if not end_pts.any() or not side_pts.any():
         return None
     # from the corner, along the end (across the width) and along the side (the length)
-    across = float((sign_v * b - v[end_pts]).max()) + CORNER_INSET
-    along = float((sign_u * a - u[side_pts]).max()) + CORNER_INSET
+    across = float((b - sign_v * v[end_pts]).max()) + CORNER_INSET
+    along = float((a - sign_u * u[side_pts]).max()) + CORNER_INSET
+    if along > fp.length + CORNER_OWN_TOL or across > fp.width + CORNER_OWN_TOL:
+        return None  # a line seen longer than its side: not this footprint's corner
     turned = fp.width >= along - CORNER_SPAN_TOL and fp.length >= across - CORNER_SPAN_TOL
     if fp.length != fp.width and turned:
         return None  # turned a quarter, in the same corner, it holds what is seen as well
@@ -971,9 +984,22 @@ def search(
     if density < MIN_CELL_POINTS:
         hm = height_map(pts, cell * np.sqrt(CELL_POINTS / density), tol)
     band = max(OWN_BAND, NOISE_BAND * noise / np.sqrt(max(_points_per_cell(pts, hm), 1.0)))
+    view_at: dict[float, np.ndarray] = {}  # the map's cells in view at a height (its grid's)
+
+    def in_view(h: float) -> np.ndarray:
+        if h not in view_at:
+            view_at[h] = view.map(hm, h)
+        return view_at[h]
+
     if FILL_HOLES:  # a dark label's hole in a top is top
         smallest = min(f.length * f.width for f in footprints)
         hm = fill_holes(hm, band, HOLE_AREA * smallest, HOLE_MIN_AREA)
+        if view is not None and FILL_CUT_HOLES:  # and one open to the part out of view
+            top = float(np.nanmax(hm.height))
+            levels = {k * f.height for f in footprints for k in range(1, MAX_LAYERS + 1)}
+            for h in sorted(z for z in levels if z <= top + band):
+                outside = ~in_view(h)
+                hm = fill_holes(hm, band, HOLE_AREA * smallest, HOLE_MIN_AREA, outside)
     _trace("search", list(footprints), hm)
     dips = dip_mask(hm)
     valid = np.isfinite(hm.height)
@@ -990,7 +1016,7 @@ def search(
             keys.append((t, k))
             fps.append(fp)
             if view is not None:  # the cells in view at the layer's top
-                views[t, k] = view.map(hm, k * fp.height)
+                views[t, k] = in_view(k * fp.height)
     if not keys:  # nothing at any template's height
         return SearchResult([], hm, 0)
     coarse = coarse_candidates(
